@@ -1,0 +1,133 @@
+//! Per-step costs of the real-time core and whole closed-loop runs (criterion).
+//! Targets (issue: controller update ≤ 150 ns, RK4 step ≤ 400 ns, 10-s closed loop ≤ 50 ms)
+//! and the measured numbers are in `benches/README.md`.
+
+use cilia::dynamics::{coriolis_from, forward_dynamics, mass_matrix};
+use cilia::integrate::{rk4_step, State};
+use cilia::kinematics::tip;
+use cilia::simulate::{simulate, ControlTiming, SimulationConfig};
+use cilia::{CiliumParams, Controller, DampingModel, PressureLaw, TipLoop, TrackingController};
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::Vector2;
+use std::hint::black_box;
+
+fn per_step(c: &mut Criterion) {
+    let p = CiliumParams::nominal();
+    let mut full = p;
+    full.damping_model = DampingModel::FullDrag;
+    let q = Vector2::new(300.0, 160.0);
+    let qd = Vector2::new(-120.0, 45.0);
+    let pressure = Vector2::new(60e3, 70e3);
+    c.bench_function("tip FK + Jacobian (+ dJ/dq)", |b| {
+        b.iter(|| tip(black_box(&p.length), black_box(&q)))
+    });
+    c.bench_function("M + C", |b| {
+        b.iter(|| {
+            let m = mass_matrix(black_box(&p), black_box(&q));
+            (m.m, coriolis_from(&m, black_box(&qd)))
+        })
+    });
+    c.bench_function("forward dynamics (diagonal damping)", |b| {
+        b.iter(|| {
+            forward_dynamics(
+                black_box(&p),
+                black_box(&q),
+                black_box(&qd),
+                black_box(&pressure),
+            )
+        })
+    });
+    c.bench_function("forward dynamics (full drag)", |b| {
+        b.iter(|| {
+            forward_dynamics(
+                black_box(&full),
+                black_box(&q),
+                black_box(&qd),
+                black_box(&pressure),
+            )
+        })
+    });
+    let x = State { q, qd };
+    c.bench_function("RK4 step (diagonal damping)", |b| {
+        b.iter(|| {
+            rk4_step(
+                black_box(&p),
+                black_box(&x),
+                black_box(&pressure),
+                black_box(5e-5),
+            )
+        })
+    });
+    c.bench_function("RK4 step (full drag)", |b| {
+        b.iter(|| {
+            rk4_step(
+                black_box(&full),
+                black_box(&x),
+                black_box(&pressure),
+                black_box(5e-5),
+            )
+        })
+    });
+    let path = TipLoop::design(p.length, 0.5).unwrap();
+    for (name, law) in [
+        ("computed torque", PressureLaw::paper()),
+        ("feed-forward PID", PressureLaw::robust(&p)),
+    ] {
+        let controller = TrackingController {
+            law,
+            ..TrackingController::paper(path, p)
+        };
+        let q0 = Vector2::new(450.0, 160.0);
+        let mut memory = controller.start(0.0, &q0, &Vector2::zeros()).unwrap();
+        let mut t = 0.0;
+        c.bench_function(&format!("controller update ({name})"), |b| {
+            b.iter(|| {
+                t += 1e-4;
+                controller.update(
+                    &mut memory,
+                    black_box(t),
+                    black_box(&q0),
+                    black_box(&Vector2::zeros()),
+                )
+            })
+        });
+    }
+}
+
+fn closed_loop(c: &mut Criterion) {
+    let p = CiliumParams::nominal();
+    let path = TipLoop::design(p.length, 0.5).unwrap();
+    let q0 = Vector2::new(450.0, 160.0);
+    let mut group = c.benchmark_group("10 s closed loop");
+    group.sample_size(10);
+    // The paper's law in continuous time (evaluated at every RK4 stage) at dt = 1e-4 s:
+    // 1e5 steps, the cancellation removes the stiffness.
+    let paper = TrackingController::paper(path, p);
+    let mut cfg = SimulationConfig::new(1e-4, 10.0);
+    cfg.control = ControlTiming::Continuous;
+    cfg.record_every = 100;
+    group.bench_function("paper law, continuous, dt=1e-4 (1e5 steps)", |b| {
+        b.iter(|| simulate(&p, &paper, black_box(State::at_rest(q0)), &cfg).unwrap())
+    });
+    // A sampled-data loop as hardware runs it: plant at dt = 5e-5 s (the default cilium's RK4
+    // limit is 6.8e-5 s), controller at 1 kHz.
+    let robust = TrackingController {
+        law: PressureLaw::robust(&p),
+        ..paper
+    };
+    let mut cfg = SimulationConfig::new(5e-5, 10.0);
+    cfg.control = ControlTiming::Sampled(20);
+    cfg.record_every = 200;
+    group.bench_function("robust law, 1 kHz sampled, dt=5e-5 (2e5 steps)", |b| {
+        b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
+    });
+    // Controller at every plant step, dt = 5e-5 s.
+    cfg.control = ControlTiming::Sampled(1);
+    group.bench_function("robust law, every step, dt=5e-5 (2e5 steps)", |b| {
+        b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, per_step, closed_loop);
+criterion_main!(benches);

@@ -1,0 +1,1 @@
+"""cilia: a robotic brain for soft pneumatic artificial cilia."""

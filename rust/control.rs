@@ -1,0 +1,362 @@
+//! The second stage of the controller: pressures from the reference (DESIGN.md §6), and the
+//! [`Controller`] interface the simulator and a valve controller's main loop drive.
+//!
+//! [`PressureLaw::ComputedTorque`] is the paper's eq. (5), corrected:
+//! `P = A⁻¹( C(q,q̇) q̇ + K q + D(q) q̇ + M(q)(q̄'' + κ_D(q̄' − q̇) + κ_P(q̄ − q)) )`
+//! (the printed `κ_D(q̇ − q̇)` and `M(q, q̇)` are typos). It cancels the plant's elastic and
+//! damping forces using the measured state, so its closed loop is
+//! `M q̈ = (K̂ − K) q + (D̂ − D) q̇ + M̂ v`: exact on a matched plant, but an overestimated damping
+//! acts as negative damping growing at `(D̂ − D)/M` (1e3–1e4 s⁻¹ here).
+//!
+//! [`PressureLaw::FeedforwardPid`] is the robust variant: the model's inverse dynamics along the
+//! *reference* (which has no such failure mode) plus per-segment PID feedback in pressure units,
+//! with conditional integration as anti-windup.
+
+use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix};
+use crate::params::CiliumParams;
+use crate::pressure::TrapezoidWave;
+use crate::reference::{
+    clik_advance, clik_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
+};
+use crate::trajectory::TipPath;
+use core::fmt;
+use nalgebra::Vector2;
+
+/// What a controller commands at one update.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControlOutput {
+    /// Pressures sent to the valves, after saturation (Pa).
+    pub pressure: Vector2<f64>,
+    /// Pressures the law asked for before saturation (Pa).
+    pub unsaturated: Vector2<f64>,
+    /// Which segments hit a pressure limit.
+    pub saturated: [bool; 2],
+    /// The reference at this update (`None` for open-loop inputs).
+    pub reference: Option<ReferenceSample>,
+}
+
+/// Why a controller update failed. Nothing is commanded on error: the caller keeps the last
+/// safe pressure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ControlError {
+    /// A measured curvature or rate (or the time) was NaN or infinite.
+    NonFiniteMeasurement,
+    /// The reference generator could not advance.
+    Reference(ReferenceError),
+    /// The pressure law produced a non-finite pressure.
+    NonFinitePressure,
+}
+
+impl fmt::Display for ControlError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NonFiniteMeasurement => write!(f, "non-finite measurement"),
+            Self::Reference(e) => write!(f, "reference generator: {e}"),
+            Self::NonFinitePressure => write!(f, "pressure law produced a non-finite pressure"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ControlError {}
+
+impl From<ReferenceError> for ControlError {
+    fn from(e: ReferenceError) -> Self {
+        Self::Reference(e)
+    }
+}
+
+/// A controller split into immutable settings (`self`) and mutable memory (`State`), so that
+/// many runs can share one controller and a firmware loop owns its state explicitly.
+pub trait Controller {
+    /// The controller's memory between updates.
+    type State: Clone;
+    /// Memory for a run that starts at time `t` with measured `(q, q̇)`.
+    fn start(
+        &self,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<Self::State, ControlError>;
+    /// One update at time `t` with the measured `(q, q̇)`. Allocation-free and panic-free.
+    fn update(
+        &self,
+        state: &mut Self::State,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<ControlOutput, ControlError>;
+}
+
+/// Clamps to `[P_min, P_max]` per segment and says which were clamped.
+#[inline]
+pub fn saturate(params: &CiliumParams, p: &Vector2<f64>) -> (Vector2<f64>, [bool; 2]) {
+    let mut out = *p;
+    let mut sat = [false; 2];
+    for i in 0..2 {
+        if p[i] > params.pressure_max[i] {
+            out[i] = params.pressure_max[i];
+            sat[i] = true;
+        } else if p[i] < params.pressure_min[i] {
+            out[i] = params.pressure_min[i];
+            sat[i] = true;
+        }
+    }
+    (out, sat)
+}
+
+/// The paper's open-loop input as a controller (ignores the measurements).
+impl Controller for TrapezoidWave {
+    type State = ();
+
+    fn start(&self, _: f64, _: &Vector2<f64>, _: &Vector2<f64>) -> Result<(), ControlError> {
+        Ok(())
+    }
+
+    fn update(
+        &self,
+        _: &mut (),
+        t: f64,
+        _: &Vector2<f64>,
+        _: &Vector2<f64>,
+    ) -> Result<ControlOutput, ControlError> {
+        let p = self.sample(t);
+        Ok(ControlOutput {
+            pressure: p,
+            unsaturated: p,
+            saturated: [false; 2],
+            reference: None,
+        })
+    }
+}
+
+/// How reference curvatures become pressures.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PressureLaw {
+    /// The paper's computed-torque law, eq. (5) corrected; the paper uses `κ_P = κ_D = 100`.
+    ComputedTorque {
+        /// `κ_P` (1/s²).
+        kp: f64,
+        /// `κ_D` (1/s).
+        kd: f64,
+    },
+    /// Inverse dynamics of the model along the reference plus PID on `q̄ − q` in pressure units.
+    FeedforwardPid {
+        /// Proportional gain per segment (Pa per 1/m).
+        kp: [f64; 2],
+        /// Integral gain per segment (Pa per (1/m)·s).
+        ki: [f64; 2],
+        /// Derivative gain per segment (Pa per 1/(m·s)).
+        kd: [f64; 2],
+    },
+}
+
+impl PressureLaw {
+    /// The paper's gains, `κ_P = κ_D = 100`.
+    pub const fn paper() -> Self {
+        Self::ComputedTorque {
+            kp: 100.0,
+            kd: 100.0,
+        }
+    }
+
+    /// The robust default: feed-forward + PI with loop gain 10 and integral rate 20 1/s
+    /// ([`Self::feedforward_pid`]). On the default cilium with ±10–20% parameter errors and a
+    /// 1 kHz sampled loop it tracks the design loop to < 1% of its size; the closed-loop
+    /// segment poles sit near −(1 + 10)/τ ≈ −140 1/s, stable for sample rates down to ~100 Hz.
+    pub fn robust(model: &CiliumParams) -> Self {
+        Self::feedforward_pid(model, 10.0, 20.0, 0.0)
+    }
+
+    /// Feed-forward + PID with gains relative to the model's static gain `k_i/a_i` (the
+    /// pressure per unit curvature): `kp = loop_gain·k/a`, `ki = kp·integral_rate`,
+    /// `kd = kp·derivative_time`.
+    pub fn feedforward_pid(
+        model: &CiliumParams,
+        loop_gain: f64,
+        integral_rate: f64,
+        derivative_time: f64,
+    ) -> Self {
+        let kp = [
+            loop_gain * model.stiffness[0] / model.area[0],
+            loop_gain * model.stiffness[1] / model.area[1],
+        ];
+        Self::FeedforwardPid {
+            kp,
+            ki: [kp[0] * integral_rate, kp[1] * integral_rate],
+            kd: [kp[0] * derivative_time, kp[1] * derivative_time],
+        }
+    }
+}
+
+/// The paper's two-stage tracking controller: CLIK reference (eq. 4) + pressure law, using a
+/// `model` that may differ from the plant it drives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackingController<P: TipPath> {
+    /// Desired tip path.
+    pub path: P,
+    /// Reference generator settings.
+    pub clik: ClikConfig,
+    /// The controller's model of the cilium (identified parameters, in practice).
+    pub model: CiliumParams,
+    /// Pressure law.
+    pub law: PressureLaw,
+}
+
+/// Memory of a [`TrackingController`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackingState {
+    /// The reference generator's state.
+    pub reference: ClikState,
+    /// Integral of `q̄ − q` (for the PID law).
+    pub integral: Vector2<f64>,
+    /// Time of the last update.
+    pub t: f64,
+    /// Saturation at the last update (for anti-windup).
+    pub saturated: [bool; 2],
+    /// Sign of the last unsaturated-minus-saturated pressure (for anti-windup).
+    pub saturation_sign: [f64; 2],
+}
+
+impl<P: TipPath> TrackingController<P> {
+    /// A controller with the paper's settings (`κ = 10`, `κ_P = κ_D = 100`).
+    pub fn paper(path: P, model: CiliumParams) -> Self {
+        Self {
+            path,
+            clik: ClikConfig::default(),
+            model,
+            law: PressureLaw::paper(),
+        }
+    }
+
+    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`.
+    #[inline]
+    fn law_pressure(
+        &self,
+        state: &TrackingState,
+        dt: f64,
+        r: &ReferenceSample,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> (Vector2<f64>, Vector2<f64>) {
+        let m = &self.model;
+        let e = r.q - q;
+        match self.law {
+            PressureLaw::ComputedTorque { kp, kd } => {
+                let mass = mass_matrix(m, q);
+                let v = r.qdd + (r.qd - qd) * kd + e * kp;
+                let tau = coriolis_from(&mass, qd) * qd
+                    + elastic_force(m, q)
+                    + damping_matrix(m, q) * qd
+                    + mass.gravity
+                    + mass.m * v;
+                (divide_by_area(m, &tau), state.integral)
+            }
+            PressureLaw::FeedforwardPid { kp, ki, kd } => {
+                let mass = mass_matrix(m, &r.q);
+                let tau = mass.m * r.qdd
+                    + coriolis_from(&mass, &r.qd) * r.qd
+                    + elastic_force(m, &r.q)
+                    + damping_matrix(m, &r.q) * r.qd
+                    + mass.gravity;
+                let mut integral = state.integral;
+                for i in 0..2 {
+                    // Conditional integration: hold the integral while it would push further
+                    // into the limit that is already active.
+                    let winding = state.saturated[i] && e[i] * state.saturation_sign[i] > 0.0;
+                    if !winding {
+                        integral[i] += e[i] * dt;
+                    }
+                }
+                let ed = r.qd - qd;
+                let mut p = divide_by_area(m, &tau);
+                for i in 0..2 {
+                    p[i] += kp[i] * e[i] + ki[i] * integral[i] + kd[i] * ed[i];
+                }
+                (p, integral)
+            }
+        }
+    }
+}
+
+#[inline]
+fn divide_by_area(m: &CiliumParams, tau: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(tau[0] / m.area[0], tau[1] / m.area[1])
+}
+
+#[inline]
+fn finite2(v: &Vector2<f64>) -> bool {
+    v[0].is_finite() && v[1].is_finite()
+}
+
+impl<P: TipPath> Controller for TrackingController<P> {
+    type State = TrackingState;
+
+    /// The reference starts at the measured configuration, `q̄(t0) = q0`, and converges to the
+    /// path at the CLIK rate `κ`.
+    fn start(
+        &self,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<TrackingState, ControlError> {
+        if !(t.is_finite() && finite2(q) && finite2(qd)) {
+            return Err(ControlError::NonFiniteMeasurement);
+        }
+        let (reference, _) = clik_start(&self.model.length, &self.clik, &self.path, t, q);
+        Ok(TrackingState {
+            reference,
+            integral: Vector2::zeros(),
+            t,
+            saturated: [false; 2],
+            saturation_sign: [0.0; 2],
+        })
+    }
+
+    #[inline]
+    fn update(
+        &self,
+        state: &mut TrackingState,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<ControlOutput, ControlError> {
+        if !(t.is_finite() && finite2(q) && finite2(qd)) {
+            return Err(ControlError::NonFiniteMeasurement);
+        }
+        let mut reference = state.reference;
+        let r = clik_advance(
+            &self.model.length,
+            &self.clik,
+            &self.path,
+            &mut reference,
+            t,
+        )?;
+        let dt = t - state.t;
+        let (unsaturated, integral) = self.law_pressure(state, dt, &r, q, qd);
+        if !finite2(&unsaturated) {
+            return Err(ControlError::NonFinitePressure);
+        }
+        let (pressure, saturated) = saturate(&self.model, &unsaturated);
+        // Commit the new memory only once everything succeeded.
+        state.reference = reference;
+        state.integral = integral;
+        state.t = t;
+        state.saturated = saturated;
+        for i in 0..2 {
+            state.saturation_sign[i] = if unsaturated[i] > pressure[i] {
+                1.0
+            } else if unsaturated[i] < pressure[i] {
+                -1.0
+            } else {
+                0.0
+            };
+        }
+        Ok(ControlOutput {
+            pressure,
+            unsaturated,
+            saturated,
+            reference: Some(r),
+        })
+    }
+}

@@ -1,0 +1,296 @@
+//! The first stage of the controller: the closed-loop inverse kinematics (CLIK) reference
+//! generator of eq. (4), corrected (DESIGN.md §6).
+//!
+//! As printed, `q̄' = J⁻¹[x̄' − κ(x̄ − h(q̄))]` makes the tip error grow as `e^{κt}`. The
+//! stable law is `q̄' = J⁻¹(q̄)[x̄' + κ(x̄ − h(q̄))]`, under which `x̄ − h(q̄)` decays as
+//! `e^{−κt}`. The printed acceleration also has `x̄''` where `J q̄'` belongs; differentiating the
+//! corrected law gives `q̄'' = J⁻¹[x̄'' − κ²(x̄ − h)] − J⁻¹ J̇ q̄'`.
+//!
+//! `J_tip` is singular at the straight pose (rank 1) and along `L1 θ1 + (2L1 + L2) θ2 ≈ 0`
+//! (DESIGN.md §3). Instead of `J⁻¹` the generator uses damped least squares,
+//! `q̄' = (JᵀJ + λ²I)⁻¹ Jᵀ u`, `u = x̄' + κ(x̄ − h)`, with `λ² = 0` while the smallest singular
+//! value of `J` is above a threshold and growing smoothly (C¹) to `λ_max²` at a singular `J`.
+//! `q̄''` is the exact time derivative of that expression (including `dλ²/dt`), so it matches
+//! finite differences of `q̄'` everywhere, and equals the formula above where `λ = 0`.
+
+use crate::kinematics::tip;
+use crate::math::{hypot, sqrt};
+use crate::trajectory::{PathSample, TipPath};
+use nalgebra::{Matrix2, Vector2};
+
+/// Settings of the reference generator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClikConfig {
+    /// Tip error convergence rate `κ` (1/s); the paper uses 10.
+    pub kappa: f64,
+    /// Damping switches on when `σ_min(J) < singular_threshold · (L1 + L2)² / 2`. The design loop
+    /// never comes near it; the straight pose is at `σ_min = 0`.
+    pub singular_threshold: f64,
+    /// Largest internal integration step (s); longer intervals between calls are sub-stepped.
+    pub max_step: f64,
+    /// Most sub-steps one call may take before it reports [`ReferenceError::StepTooLong`].
+    pub max_substeps: usize,
+}
+
+impl Default for ClikConfig {
+    fn default() -> Self {
+        Self {
+            kappa: 10.0,
+            singular_threshold: 0.02,
+            max_step: 2e-3,
+            max_substeps: 10_000,
+        }
+    }
+}
+
+/// The reference generator's memory: `q̄` and the rates last computed for it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClikState {
+    /// Time of `q` (s).
+    pub t: f64,
+    /// `q̄` at `t`.
+    pub q: Vector2<f64>,
+    /// `q̄'` at `t`.
+    pub qd: Vector2<f64>,
+    /// `q̄''` at `t`.
+    pub qdd: Vector2<f64>,
+}
+
+/// Everything the reference generator knows at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferenceSample {
+    /// `q̄` (1/m).
+    pub q: Vector2<f64>,
+    /// `q̄'`.
+    pub qd: Vector2<f64>,
+    /// `q̄''`.
+    pub qdd: Vector2<f64>,
+    /// Desired tip `x̄` (m).
+    pub tip_desired: Vector2<f64>,
+    /// Tip of the reference, `h(q̄)` (m).
+    pub tip: Vector2<f64>,
+    /// Condition number `σ_max/σ_min` of `J_tip(q̄)` (∞ at a singular pose).
+    pub condition: f64,
+    /// Damping `λ²` used by the damped least squares (m⁴); 0 away from singularities.
+    pub damping: f64,
+}
+
+/// Why the reference generator could not advance.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ReferenceError {
+    /// Time went backwards between two calls.
+    TimeWentBackwards,
+    /// The interval since the last call needs more than `max_substeps` sub-steps.
+    StepTooLong,
+    /// The reference became non-finite (only with invalid settings or paths).
+    NonFinite,
+}
+
+impl core::fmt::Display for ReferenceError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::TimeWentBackwards => write!(f, "controller time went backwards"),
+            Self::StepTooLong => write!(f, "interval since the last controller update is too long"),
+            Self::NonFinite => write!(f, "reference became non-finite"),
+        }
+    }
+}
+
+/// Singular values of a 2×2 `J` from `JᵀJ` and `det J` (robust for nearly singular `J`), with
+/// the unit eigenvector of `JᵀJ` for the smallest one.
+#[derive(Clone, Copy, Debug)]
+struct SmallestSingular {
+    mu_min: f64,
+    mu_max: f64,
+    v_min: Vector2<f64>,
+}
+
+fn smallest_singular(j: &Matrix2<f64>) -> SmallestSingular {
+    let g = j.transpose() * j;
+    let (a, b, c) = (g[(0, 0)], g[(0, 1)], g[(1, 1)]);
+    let r = hypot(0.5 * (a - c), b);
+    let mu_max = 0.5 * (a + c) + r;
+    let det = j.determinant();
+    // μ_min = det(JᵀJ)/μ_max = det(J)²/μ_max avoids the cancellation in mean − r.
+    let mu_min = if mu_max > 0.0 {
+        det * det / mu_max
+    } else {
+        0.0
+    };
+    // Eigenvector of μ_min: the larger-norm of the two equivalent forms.
+    let v1 = Vector2::new(b, mu_min - a);
+    let v2 = Vector2::new(mu_min - c, b);
+    let v = if v1.norm_squared() >= v2.norm_squared() {
+        v1
+    } else {
+        v2
+    };
+    let n = v.norm();
+    let v_min = if n > 0.0 {
+        v / n
+    } else {
+        Vector2::new(1.0, 0.0)
+    };
+    SmallestSingular {
+        mu_min,
+        mu_max,
+        v_min,
+    }
+}
+
+/// `q̄'` and `q̄''` at `(q̄, t)` for the path: the right-hand side of eq. (4) and its derivative.
+///
+/// # Example
+/// ```
+/// use approx::assert_relative_eq;
+/// use cilia::{reference::{clik_rates, ClikConfig}, trajectory::TipPath, TipLoop};
+/// let l = cilia::CiliumParams::nominal().length;
+/// let path = TipLoop::design(l, 0.5).unwrap();
+/// // Start on the path: then J q̄' = x̄' exactly.
+/// let q = nalgebra::Vector2::new(1.35 / l[0], 0.8 / l[1]);
+/// let r = clik_rates(&l, &ClikConfig::default(), &path, 0.0, &q);
+/// let x = path.sample(0.0);
+/// assert_relative_eq!(r.tip, x.position, max_relative = 1e-12);
+/// let j = cilia::kinematics::tip(&l, &q).jacobian;
+/// assert_relative_eq!(j * r.qd, x.velocity, max_relative = 1e-9);
+/// ```
+#[inline]
+pub fn clik_rates<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    t: f64,
+    q: &Vector2<f64>,
+) -> ReferenceSample {
+    let x: PathSample = path.sample(t);
+    let k = tip(length, q);
+    let j = k.jacobian;
+    let jt = j.transpose();
+    let err = x.position - k.position;
+    let u = x.velocity + err * cfg.kappa;
+
+    let sing = smallest_singular(&j);
+    let sigma_ref = 0.5 * (length[0] + length[1]) * (length[0] + length[1]);
+    let lambda_max = cfg.singular_threshold * sigma_ref;
+    let mu_thr = lambda_max * lambda_max;
+    let (damping, ddamping_dmu) = if sing.mu_min < mu_thr && mu_thr > 0.0 {
+        let w = 1.0 - sing.mu_min / mu_thr;
+        (mu_thr * w * w, -2.0 * w)
+    } else {
+        (0.0, 0.0)
+    };
+    let g = jt * j + Matrix2::identity() * damping;
+    let qd = solve2(&g, &(jt * u));
+
+    let jdot = k.jacobian_derivative(&qd);
+    let gdot0 = jdot.transpose() * j + jt * jdot;
+    let damping_rate = ddamping_dmu * sing.v_min.dot(&(gdot0 * sing.v_min));
+    let udot = x.acceleration + (x.velocity - j * qd) * cfg.kappa;
+    let rhs = jdot.transpose() * u + jt * udot - (gdot0 + Matrix2::identity() * damping_rate) * qd;
+    let qdd = solve2(&g, &rhs);
+
+    let det_abs = sqrt(sing.mu_min * sing.mu_max);
+    let condition = if det_abs > 0.0 {
+        sing.mu_max / det_abs
+    } else {
+        f64::INFINITY
+    };
+    ReferenceSample {
+        q: *q,
+        qd,
+        qdd,
+        tip_desired: x.position,
+        tip: k.position,
+        condition,
+        damping,
+    }
+}
+
+/// Solves a 2×2 system by Cramer's rule (`G` is SPD here: `JᵀJ + λ²I` with `λ > 0` whenever
+/// `J` is singular). A zero determinant yields zeros rather than a panic or NaN.
+#[inline]
+fn solve2(g: &Matrix2<f64>, b: &Vector2<f64>) -> Vector2<f64> {
+    let det = g[(0, 0)] * g[(1, 1)] - g[(0, 1)] * g[(1, 0)];
+    if det == 0.0 || !det.is_finite() {
+        return Vector2::zeros();
+    }
+    Vector2::new(
+        (g[(1, 1)] * b[0] - g[(0, 1)] * b[1]) / det,
+        (g[(0, 0)] * b[1] - g[(1, 0)] * b[0]) / det,
+    )
+}
+
+/// Starts the generator at `q̄(t0) = q0`.
+pub fn clik_start<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    t0: f64,
+    q0: &Vector2<f64>,
+) -> (ClikState, ReferenceSample) {
+    let r = clik_rates(length, cfg, path, t0, q0);
+    (
+        ClikState {
+            t: t0,
+            q: *q0,
+            qd: r.qd,
+            qdd: r.qdd,
+        },
+        r,
+    )
+}
+
+/// Advances `q̄` to time `t` and returns the reference there.
+///
+/// Integration is the second-order Taylor step `q̄ ← q̄ + h q̄' + h²/2 q̄''` with the rates already
+/// computed at the previous call, so a call costs one evaluation of the rates; intervals longer
+/// than `max_step` are split. The CLIK feedback `κ(x̄ − h(q̄))` corrects the integration error.
+#[inline]
+pub fn clik_advance<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    state: &mut ClikState,
+    t: f64,
+) -> Result<ReferenceSample, ReferenceError> {
+    let span = t - state.t;
+    if span.is_nan() || span < 0.0 {
+        return Err(ReferenceError::TimeWentBackwards);
+    }
+    let steps_f = libm::ceil(span / cfg.max_step);
+    if steps_f.is_nan() || steps_f > cfg.max_substeps as f64 {
+        return Err(ReferenceError::StepTooLong);
+    }
+    let steps = (steps_f as usize).max(1);
+    let h = span / steps as f64;
+    let t_start = state.t;
+    let mut sample = None;
+    for n in 0..steps {
+        let q_next = state.q + state.qd * h + state.qdd * (0.5 * h * h);
+        let t_next = if n + 1 == steps {
+            t
+        } else {
+            t_start + h * (n + 1) as f64
+        };
+        let r = clik_rates(length, cfg, path, t_next, &q_next);
+        *state = ClikState {
+            t: t_next,
+            q: q_next,
+            qd: r.qd,
+            qdd: r.qdd,
+        };
+        sample = Some(r);
+    }
+    match sample {
+        Some(r)
+            if r.q
+                .iter()
+                .chain(r.qd.iter())
+                .chain(r.qdd.iter())
+                .all(|v| v.is_finite()) =>
+        {
+            Ok(r)
+        }
+        _ => Err(ReferenceError::NonFinite),
+    }
+}

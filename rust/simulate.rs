@@ -1,0 +1,534 @@
+//! The recording simulator (`std`): a plant integrated by RK4 at `dt`, a controller either
+//! sampled every `n` steps with the pressures held in between (zero-order hold, as hardware
+//! runs it) or evaluated inside the integrator (continuous-time control, as an ODE-solver
+//! simulation of the paper runs it), optional first-order valve dynamics, divergence detection,
+//! and the metrics of a run.
+//!
+//! The two timings differ in kind here, not just in accuracy: the computed-torque law steers
+//! only through `M v`, and with mg-scale masses in glycerol the plant's velocity relaxes within
+//! `M/D ≈ 25 µs`, so a held pressure realizes only a fraction of the commanded acceleration
+//! unless the law is re-evaluated far faster than that (DESIGN.md §6).
+//!
+//! A diverging run stops with an error that carries the partial record and the step size that
+//! the linearized dynamics say would be stable, instead of filling the record with NaNs.
+
+use crate::control::{ControlError, ControlOutput, Controller};
+use crate::dynamics::ModelError;
+use crate::integrate::{
+    rk4, stable_step, stable_step_with, state_derivative, Axpy, State, StepLimit,
+};
+use crate::kinematics::tip;
+use crate::metrics::{convergence_time, error_stats, last_cycle_start, swept_area};
+use crate::params::{CiliumParams, ParamError};
+use crate::reference::ReferenceSample;
+use core::fmt;
+use nalgebra::Vector2;
+
+/// When the controller acts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControlTiming {
+    /// Every `n ≥ 1` plant steps, the pressure held in between: a sampled-data controller at
+    /// `1/(n·dt)` Hz, as a valve controller runs it.
+    Sampled(usize),
+    /// At every RK4 stage, i.e. continuous-time control: the law is part of the ODE (what an
+    /// ODE-solver simulation such as the paper's does). The controller's memory advances once
+    /// per plant step.
+    Continuous,
+}
+
+/// Settings of a simulation run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SimulationConfig {
+    /// Plant integration step (s).
+    pub dt: f64,
+    /// Simulated time (s).
+    pub duration: f64,
+    /// When the controller acts.
+    pub control: ControlTiming,
+    /// Recording period in plant steps (≥ 1).
+    pub record_every: usize,
+    /// Valve time constant (s): applied pressure follows the command as a first-order lag;
+    /// 0 means ideal valves.
+    pub valve_time_constant: f64,
+    /// Divergence threshold on each bending angle `|q_i L_i|` (rad).
+    pub max_bend: f64,
+    /// Divergence threshold on each bending rate `|q̇_i L_i|` (rad/s).
+    pub max_bend_rate: f64,
+}
+
+impl SimulationConfig {
+    /// `duration` seconds at `dt`, controller sampled and recorder every step, ideal valves.
+    pub fn new(dt: f64, duration: f64) -> Self {
+        Self {
+            dt,
+            duration,
+            control: ControlTiming::Sampled(1),
+            record_every: 1,
+            valve_time_constant: 0.0,
+            max_bend: 8.0 * core::f64::consts::PI,
+            max_bend_rate: 1e5,
+        }
+    }
+
+    /// Number of plant steps.
+    pub fn steps(&self) -> usize {
+        (self.duration / self.dt).round() as usize
+    }
+
+    fn validate(&self) -> Result<(), SimulationErrorKind> {
+        let bad =
+            |field, requirement| Err(SimulationErrorKind::InvalidConfig { field, requirement });
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return bad("dt", "finite and > 0 (s)");
+        }
+        if !(self.duration.is_finite() && self.duration >= self.dt) {
+            return bad("duration", "finite and >= dt (s)");
+        }
+        if self.duration / self.dt > 1e9 {
+            return bad("duration", "at most 1e9 steps of dt");
+        }
+        if self.control == ControlTiming::Sampled(0) {
+            return bad("control period", ">= 1 plant step");
+        }
+        if self.record_every == 0 {
+            return bad("record_every", ">= 1 (plant steps)");
+        }
+        if !(self.valve_time_constant.is_finite() && self.valve_time_constant >= 0.0) {
+            return bad("valve_time_constant", "finite and >= 0 (s)");
+        }
+        if !(self.max_bend > 0.0 && self.max_bend_rate > 0.0) {
+            return bad("max_bend/max_bend_rate", "> 0");
+        }
+        Ok(())
+    }
+}
+
+/// One recorded instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// Time (s).
+    pub t: f64,
+    /// Plant state.
+    pub state: State,
+    /// Pressure acting on the plant (after valve dynamics) (Pa).
+    pub pressure: Vector2<f64>,
+    /// Controller's command in force (saturated) and what it asked for.
+    pub command: ControlOutput,
+    /// Tip position (m).
+    pub tip: Vector2<f64>,
+}
+
+impl Sample {
+    /// The reference, for closed-loop runs.
+    pub fn reference(&self) -> Option<&ReferenceSample> {
+        self.command.reference.as_ref()
+    }
+}
+
+/// A recorded run.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Trajectory {
+    /// Samples, every `record_every` plant steps, including `t = 0` and the last step.
+    pub samples: Vec<Sample>,
+}
+
+/// Why a run stopped.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SimulationErrorKind {
+    /// A setting is out of range.
+    InvalidConfig {
+        /// The field.
+        field: &'static str,
+        /// Its allowed range.
+        requirement: &'static str,
+    },
+    /// The plant's parameters are invalid.
+    InvalidParams(ParamError),
+    /// The initial state is not finite.
+    NonFiniteInitialState,
+    /// `dt` is beyond RK4's stability limit at the initial state.
+    StepTooLarge {
+        /// The requested step (s).
+        dt: f64,
+        /// The stability estimate.
+        limit: StepLimit,
+    },
+    /// The state became non-finite or exceeded the divergence thresholds.
+    Diverged {
+        /// Time of the last finite, in-range state (s).
+        time: f64,
+        /// The step used (s).
+        dt: f64,
+        /// Stability estimate at the last good state (if it could be computed).
+        limit: Option<StepLimit>,
+    },
+    /// The dynamics could not be evaluated.
+    Model(ModelError),
+    /// The controller failed.
+    Control {
+        /// Time of the failed update (s).
+        time: f64,
+        /// The error.
+        error: ControlError,
+    },
+}
+
+/// A failed run: what went wrong and everything recorded up to then.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimulationError {
+    /// What went wrong.
+    pub kind: SimulationErrorKind,
+    /// The record up to the failure.
+    pub partial: Trajectory,
+}
+
+impl fmt::Display for SimulationErrorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::InvalidConfig { field, requirement } => {
+                write!(f, "{field} must be {requirement}")
+            }
+            Self::InvalidParams(e) => write!(f, "invalid plant parameters: {e}"),
+            Self::NonFiniteInitialState => write!(f, "initial state must be finite"),
+            Self::StepTooLarge { dt, limit } => write!(
+                f,
+                "dt = {dt:.3e} s exceeds RK4's stability limit {:.3e} s at the initial state \
+                 (stiffest mode {:.3e} 1/s); use dt <= {:.3e} s",
+                limit.boundary, limit.fastest_rate, limit.recommended
+            ),
+            Self::Diverged { time, dt, limit } => {
+                write!(
+                    f,
+                    "simulation diverged after t = {time:.6} s with dt = {dt:.3e} s"
+                )?;
+                match limit {
+                    Some(l) if l.has_growing_mode => write!(
+                        f,
+                        "; the linearized closed loop has a growing mode, so the system itself is \
+                         unstable there (RK4 would be stable for dt <= {:.3e} s)",
+                        l.recommended
+                    ),
+                    Some(l) => write!(
+                        f,
+                        "; RK4 is stable there only for dt < {:.3e} s (stiffest mode {:.3e} 1/s): \
+                         use dt <= {:.3e} s",
+                        l.boundary, l.fastest_rate, l.recommended
+                    ),
+                    None => Ok(()),
+                }
+            }
+            Self::Model(e) => write!(f, "dynamics: {e}"),
+            Self::Control { time, error } => {
+                write!(f, "controller failed at t = {time:.6} s: {error}")
+            }
+        }
+    }
+}
+
+impl fmt::Display for SimulationError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{} ({} samples kept)",
+            self.kind,
+            self.partial.samples.len()
+        )
+    }
+}
+
+impl std::error::Error for SimulationError {}
+
+fn in_range(x: &State, params: &CiliumParams, cfg: &SimulationConfig) -> bool {
+    x.is_finite()
+        && (0..2).all(|i| {
+            (x.q[i] * params.length[i]).abs() <= cfg.max_bend
+                && (x.qd[i] * params.length[i]).abs() <= cfg.max_bend_rate
+        })
+}
+
+/// Plant state plus the valves' applied pressure (a state only with valve dynamics).
+#[derive(Clone, Copy, Debug)]
+struct Extended {
+    x: State,
+    valve: Vector2<f64>,
+}
+
+impl Axpy for Extended {
+    #[inline]
+    fn axpy(&self, k: &Self, h: f64) -> Self {
+        Extended {
+            x: self.x.axpy(&k.x, h),
+            valve: self.valve + k.valve * h,
+        }
+    }
+}
+
+enum StepError {
+    Model,
+    Control(f64, ControlError),
+}
+
+/// Runs `controller` on `plant` from `x0` at `t = 0`.
+///
+/// # Example
+/// ```
+/// use cilia::{simulate::{simulate, SimulationConfig}, integrate::State, CiliumParams, TrapezoidWave};
+/// let plant = CiliumParams::nominal();
+/// let mut cfg = SimulationConfig::new(5e-5, 8.0);
+/// cfg.record_every = 200;
+/// let run = simulate(&plant, &TrapezoidWave::paper(8.0), State::default(), &cfg).unwrap();
+/// assert_eq!(run.samples.len(), 801);
+/// // Open loop: the same trapezoid on both segments gives only a thin crescent (DESIGN.md §9).
+/// let design = cilia::TipLoop::design(plant.length, 0.125).unwrap();
+/// let m = run.metrics(8.0, Some(design.area()), 0.0);
+/// assert!(m.area_ratio.unwrap() < 0.5);
+/// ```
+pub fn simulate<C: Controller>(
+    plant: &CiliumParams,
+    controller: &C,
+    x0: State,
+    cfg: &SimulationConfig,
+) -> Result<Trajectory, Box<SimulationError>> {
+    let fail = |kind, partial| Box::new(SimulationError { kind, partial });
+    if let Err(kind) = cfg.validate() {
+        return Err(fail(kind, Trajectory::default()));
+    }
+    if let Err(e) = plant.validate() {
+        return Err(fail(
+            SimulationErrorKind::InvalidParams(e),
+            Trajectory::default(),
+        ));
+    }
+    if !x0.is_finite() {
+        return Err(fail(
+            SimulationErrorKind::NonFiniteInitialState,
+            Trajectory::default(),
+        ));
+    }
+    let n = cfg.steps();
+    let mut record = Trajectory {
+        samples: Vec::with_capacity(n / cfg.record_every + 2),
+    };
+    let control_error = |time, error| SimulationErrorKind::Control { time, error };
+    let tau = cfg.valve_time_constant;
+
+    let mut state = match controller.start(0.0, &x0.q, &x0.qd) {
+        Ok(s) => s,
+        Err(e) => return Err(fail(control_error(0.0, e), record)),
+    };
+    let mut command = match controller.update(&mut state, 0.0, &x0.q, &x0.qd) {
+        Ok(c) => c,
+        Err(e) => return Err(fail(control_error(0.0, e), record)),
+    };
+    // Stability of the integration at time t from state x: with the pressure held (sampled
+    // control), or with the law inside the dynamics (continuous control).
+    let step_limit = |state: &C::State, t: f64, x: &State, held: &Vector2<f64>| match cfg.control {
+        ControlTiming::Sampled(_) => stable_step(plant, x, held),
+        ControlTiming::Continuous => stable_step_with(plant, x, |s| {
+            let mut copy = state.clone();
+            controller
+                .update(&mut copy, t, &s.q, &s.qd)
+                .ok()
+                .map(|o| o.pressure)
+        }),
+    };
+    let mut ext = Extended {
+        x: x0,
+        valve: if tau > 0.0 {
+            Vector2::zeros()
+        } else {
+            command.pressure
+        },
+    };
+    match step_limit(&state, 0.0, &x0, &ext.valve) {
+        Ok(limit) if cfg.dt > limit.boundary => {
+            return Err(fail(
+                SimulationErrorKind::StepTooLarge { dt: cfg.dt, limit },
+                record,
+            ));
+        }
+        Ok(_) => {}
+        Err(e) => return Err(fail(SimulationErrorKind::Model(e), record)),
+    }
+
+    let push = |record: &mut Trajectory, t: f64, ext: &Extended, command: ControlOutput| {
+        record.samples.push(Sample {
+            t,
+            state: ext.x,
+            pressure: if tau > 0.0 {
+                ext.valve
+            } else {
+                command.pressure
+            },
+            command,
+            tip: tip(&plant.length, &ext.x.q).position,
+        });
+    };
+    push(&mut record, 0.0, &ext, command);
+    for k in 1..=n {
+        let t_prev = (k - 1) as f64 * cfg.dt;
+        let committed = command.pressure;
+        let mut stage = 0;
+        let stepped = rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
+            let cmd = match cfg.control {
+                ControlTiming::Continuous if stage > 0 => {
+                    let mut copy = state.clone();
+                    controller
+                        .update(&mut copy, ts, &e.x.q, &e.x.qd)
+                        .map_err(|err| StepError::Control(ts, err))?
+                        .pressure
+                }
+                _ => committed,
+            };
+            stage += 1;
+            let applied = if tau > 0.0 { e.valve } else { cmd };
+            let dx = state_derivative(plant, &e.x, &applied).map_err(|_| StepError::Model)?;
+            let dv = if tau > 0.0 {
+                (cmd - e.valve) / tau
+            } else {
+                Vector2::zeros()
+            };
+            Ok(Extended { x: dx, valve: dv })
+        });
+        let next = match stepped {
+            Ok(next) if in_range(&next.x, plant, cfg) => next,
+            Err(StepError::Control(time, error)) => {
+                return Err(fail(control_error(time, error), record))
+            }
+            _ => {
+                let limit = step_limit(&state, t_prev, &ext.x, &ext.valve).ok();
+                let kind = SimulationErrorKind::Diverged {
+                    time: t_prev,
+                    dt: cfg.dt,
+                    limit,
+                };
+                return Err(fail(kind, record));
+            }
+        };
+        ext = next;
+        let t = k as f64 * cfg.dt;
+        let due = match cfg.control {
+            ControlTiming::Sampled(every) => k % every == 0,
+            ControlTiming::Continuous => true,
+        };
+        if due {
+            command = match controller.update(&mut state, t, &ext.x.q, &ext.x.qd) {
+                Ok(c) => c,
+                Err(e) => return Err(fail(control_error(t, e), record)),
+            };
+            if tau == 0.0 {
+                ext.valve = command.pressure;
+            }
+        }
+        if k % cfg.record_every == 0 || k == n {
+            push(&mut record, t, &ext, command);
+        }
+    }
+    Ok(record)
+}
+
+/// Runs many independent simulations (one per job), results in job order: in parallel on all
+/// cores with the `parallel` feature, one after another without it.
+pub fn simulate_batch<C: Controller + Sync>(
+    jobs: &[(CiliumParams, C, State)],
+    cfg: &SimulationConfig,
+) -> Vec<Result<Trajectory, Box<SimulationError>>> {
+    let run =
+        |(plant, controller, x0): &(CiliumParams, C, State)| simulate(plant, controller, *x0, cfg);
+    #[cfg(feature = "parallel")]
+    {
+        use rayon::prelude::*;
+        jobs.par_iter().map(run).collect()
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        jobs.iter().map(run).collect()
+    }
+}
+
+/// Measures of one run (DESIGN.md; the paper's Figs. 5–6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Metrics {
+    /// Signed swept area of the tip over the last full cycle (m²).
+    pub swept_area: f64,
+    /// Signed area of the desired loop (m²), when known.
+    pub desired_area: Option<f64>,
+    /// `swept_area / desired_area`.
+    pub area_ratio: Option<f64>,
+    /// RMS tip tracking error `|x̄ − x|` over the last cycle (m), closed loop only.
+    pub tracking_rms: Option<f64>,
+    /// Maximum tip tracking error over the last cycle (m), closed loop only.
+    pub tracking_max: Option<f64>,
+    /// Time after which the tip error stays below the tolerance (s), closed loop only.
+    pub convergence_time: Option<f64>,
+    /// Mean applied pressure per segment over the last cycle (Pa).
+    pub mean_pressure: [f64; 2],
+    /// Peak applied pressure per segment over the last cycle (Pa).
+    pub peak_pressure: [f64; 2],
+    /// Fraction of the run's samples in which each valve was saturated.
+    pub saturation_fraction: [f64; 2],
+    /// Whether the record covered a full cycle (otherwise the cycle measures use all samples).
+    pub full_cycle: bool,
+}
+
+impl Trajectory {
+    /// Metrics over the last full `period`, with the desired loop's area if known and the
+    /// convergence tolerance on the tip error (m).
+    pub fn metrics(&self, period: f64, desired_area: Option<f64>, tolerance: f64) -> Metrics {
+        let time: Vec<f64> = self.samples.iter().map(|s| s.t).collect();
+        let start = last_cycle_start(&time, period);
+        let cycle = &self.samples[start.unwrap_or(0)..];
+        // The last sample of a full cycle repeats the first one's phase; leave it out so the
+        // shoelace closes the polygon once.
+        let polygon = if start.is_some() && cycle.len() > 1 {
+            &cycle[..cycle.len() - 1]
+        } else {
+            cycle
+        };
+        let swept = swept_area(polygon.iter().map(|s| s.tip));
+        let errors: Vec<f64> = self
+            .samples
+            .iter()
+            .filter_map(|s| s.reference().map(|r| (r.tip_desired - s.tip).norm()))
+            .collect();
+        let closed = errors.len() == self.samples.len() && !errors.is_empty();
+        let cycle_errors = || {
+            cycle
+                .iter()
+                .filter_map(|s| s.reference().map(|r| (r.tip_desired - s.tip).norm()))
+        };
+        let stats = error_stats(cycle_errors());
+        let mut mean = [0.0; 2];
+        let mut peak = [f64::NEG_INFINITY; 2];
+        for s in polygon {
+            for i in 0..2 {
+                mean[i] += s.pressure[i] / polygon.len().max(1) as f64;
+                peak[i] = peak[i].max(s.pressure[i]);
+            }
+        }
+        let mut sat = [0.0; 2];
+        for s in &self.samples {
+            for (i, v) in sat.iter_mut().enumerate() {
+                if s.command.saturated[i] {
+                    *v += 1.0 / self.samples.len() as f64;
+                }
+            }
+        }
+        Metrics {
+            swept_area: swept,
+            desired_area,
+            area_ratio: desired_area.map(|a| swept / a),
+            tracking_rms: closed.then_some(stats.rms),
+            tracking_max: closed.then_some(stats.max),
+            convergence_time: if closed {
+                convergence_time(&time, &errors, tolerance)
+            } else {
+                None
+            },
+            mean_pressure: mean,
+            peak_pressure: peak,
+            saturation_fraction: sat,
+            full_cycle: start.is_some(),
+        }
+    }
+}

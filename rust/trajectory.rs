@@ -1,0 +1,340 @@
+//! Desired tip paths: closed periodic loops `x̄(φ)`, `φ = 2π f t + φ0`, with analytic `x̄'` and
+//! `x̄''` (what the CLIK reference generator of eq. (4) needs).
+//!
+//! Two shapes: a smooth periodic curve in curvature space mapped through the tip kinematics `h`
+//! (reachable by construction: every point is the tip of some configuration), and a general
+//! truncated Fourier loop in Cartesian space. Either can be scaled about its area centroid to a
+//! requested area ratio — the paper's "approximately 10% larger" loop.
+
+use crate::kinematics::tip;
+use crate::math::{sin_cos, sqrt};
+use core::f64::consts::PI;
+use core::fmt;
+use nalgebra::Vector2;
+
+/// Largest Fourier order of a [`FourierCurve`].
+pub const MAX_HARMONICS: usize = 8;
+
+/// Desired tip position, velocity and acceleration at one time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PathSample {
+    /// `x̄` (m).
+    pub position: Vector2<f64>,
+    /// `x̄'` (m/s).
+    pub velocity: Vector2<f64>,
+    /// `x̄''` (m/s²).
+    pub acceleration: Vector2<f64>,
+}
+
+/// Anything that gives a desired tip position with two time derivatives.
+pub trait TipPath {
+    /// The desired tip state at time `t` (s).
+    fn sample(&self, t: f64) -> PathSample;
+}
+
+/// A planar periodic curve `c(φ) = c0 + Σ_{k=1}^{order} (a_k cos kφ + b_k sin kφ)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FourierCurve {
+    /// `c0`.
+    pub mean: [f64; 2],
+    /// `a_k`, `k = 1..=order` (entries past `order` are ignored).
+    pub cos: [[f64; 2]; MAX_HARMONICS],
+    /// `b_k`.
+    pub sin: [[f64; 2]; MAX_HARMONICS],
+    /// Number of harmonics used, `1..=MAX_HARMONICS`.
+    pub order: usize,
+}
+
+/// A point of a curve with its first two derivatives in the phase.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurvePoint {
+    /// `c(φ)`.
+    pub value: Vector2<f64>,
+    /// `dc/dφ`.
+    pub d1: Vector2<f64>,
+    /// `d²c/dφ²`.
+    pub d2: Vector2<f64>,
+}
+
+impl FourierCurve {
+    /// An ellipse `c0 + a cos φ + b sin φ`.
+    pub const fn ellipse(mean: [f64; 2], a: [f64; 2], b: [f64; 2]) -> Self {
+        let mut cos = [[0.0; 2]; MAX_HARMONICS];
+        let mut sin = [[0.0; 2]; MAX_HARMONICS];
+        cos[0] = a;
+        sin[0] = b;
+        Self {
+            mean,
+            cos,
+            sin,
+            order: 1,
+        }
+    }
+
+    /// `c`, `c'`, `c''` at phase `φ` (harmonics by the angle-addition recurrence: one `sin_cos`).
+    #[inline]
+    pub fn eval(&self, phi: f64) -> CurvePoint {
+        let (s1, c1) = sin_cos(phi);
+        let (mut sk, mut ck) = (s1, c1);
+        let mut value = Vector2::new(self.mean[0], self.mean[1]);
+        let mut d1 = Vector2::zeros();
+        let mut d2 = Vector2::zeros();
+        let order = self.order.min(MAX_HARMONICS);
+        for k in 0..order {
+            let kf = (k + 1) as f64;
+            let a = Vector2::new(self.cos[k][0], self.cos[k][1]);
+            let b = Vector2::new(self.sin[k][0], self.sin[k][1]);
+            value += a * ck + b * sk;
+            d1 += (b * ck - a * sk) * kf;
+            d2 -= (a * ck + b * sk) * (kf * kf);
+            let next_s = sk * c1 + ck * s1;
+            ck = ck * c1 - sk * s1;
+            sk = next_s;
+        }
+        CurvePoint { value, d1, d2 }
+    }
+}
+
+/// What a [`TipLoop`] is made of.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LoopShape {
+    /// A loop of curvatures `q(φ)` (1/m) mapped to the tip by `h` for segment lengths `length`.
+    Curvature {
+        /// `q(φ)`.
+        curve: FourierCurve,
+        /// Segment lengths used by `h` (m).
+        length: [f64; 2],
+    },
+    /// A loop of tip positions (m).
+    Cartesian(FourierCurve),
+}
+
+impl LoopShape {
+    /// Unscaled tip point with derivatives in the phase.
+    #[inline]
+    fn eval(&self, phi: f64) -> CurvePoint {
+        match self {
+            Self::Cartesian(c) => c.eval(phi),
+            Self::Curvature { curve, length } => {
+                let q = curve.eval(phi);
+                let k = tip(length, &q.value);
+                let jdot = k.jacobian_gradient[0] * q.d1[0] + k.jacobian_gradient[1] * q.d1[1];
+                CurvePoint {
+                    value: k.position,
+                    d1: k.jacobian * q.d1,
+                    d2: k.jacobian * q.d2 + jdot * q.d1,
+                }
+            }
+        }
+    }
+}
+
+/// An invalid loop description.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopError {
+    /// The offending argument.
+    pub field: &'static str,
+    /// The allowed range.
+    pub requirement: &'static str,
+}
+
+impl fmt::Display for LoopError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "loop {} must be {}", self.field, self.requirement)
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for LoopError {}
+
+/// A closed desired tip loop traversed at a fixed frequency, optionally scaled about its area
+/// centroid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TipLoop {
+    shape: LoopShape,
+    frequency: f64,
+    phase: f64,
+    scale: f64,
+    centroid: Vector2<f64>,
+    base_area: f64,
+}
+
+/// Samples per loop for the area and centroid integrals. The integrands are smooth and periodic,
+/// so the trapezoid rule converges geometrically; 2048 points are exact to rounding.
+const AREA_SAMPLES: usize = 2048;
+
+impl TipLoop {
+    /// A loop of the given shape at `frequency` (cycles/s) starting at phase `phase` (rad).
+    pub fn new(shape: LoopShape, frequency: f64, phase: f64) -> Result<Self, LoopError> {
+        if !(frequency.is_finite() && frequency > 0.0) {
+            return Err(LoopError {
+                field: "frequency",
+                requirement: "finite and > 0 (cycles/s)",
+            });
+        }
+        if !phase.is_finite() {
+            return Err(LoopError {
+                field: "phase",
+                requirement: "finite",
+            });
+        }
+        let curve = match &shape {
+            LoopShape::Cartesian(c) => c,
+            LoopShape::Curvature { curve, length } => {
+                if !length.iter().all(|l| l.is_finite() && *l > 0.0) {
+                    return Err(LoopError {
+                        field: "length",
+                        requirement: "finite and > 0",
+                    });
+                }
+                curve
+            }
+        };
+        if curve.order == 0 || curve.order > MAX_HARMONICS {
+            return Err(LoopError {
+                field: "order",
+                requirement: "between 1 and 8",
+            });
+        }
+        let finite = curve.mean.iter().all(|v| v.is_finite())
+            && curve
+                .cos
+                .iter()
+                .chain(curve.sin.iter())
+                .flatten()
+                .all(|v| v.is_finite());
+        if !finite {
+            return Err(LoopError {
+                field: "coefficients",
+                requirement: "finite",
+            });
+        }
+        // Green's theorem: A = ½∮(x dy − y dx), C_x = (1/2A)∮x² dy, C_y = −(1/2A)∮y² dx.
+        let (mut a2, mut mx, mut my) = (0.0, 0.0, 0.0);
+        let dphi = 2.0 * PI / AREA_SAMPLES as f64;
+        for k in 0..AREA_SAMPLES {
+            let c = shape.eval(k as f64 * dphi);
+            let (x, y, dx, dy) = (c.value.x, c.value.y, c.d1.x, c.d1.y);
+            a2 += x * dy - y * dx;
+            mx += x * x * dy;
+            my -= y * y * dx;
+        }
+        let area = 0.5 * a2 * dphi;
+        if area.is_nan() || area == 0.0 {
+            return Err(LoopError {
+                field: "shape",
+                requirement: "a loop that encloses a non-zero area",
+            });
+        }
+        let centroid = Vector2::new(mx * dphi / (2.0 * area), my * dphi / (2.0 * area));
+        Ok(Self {
+            shape,
+            frequency,
+            phase,
+            scale: 1.0,
+            centroid,
+            base_area: area,
+        })
+    }
+
+    /// The same loop scaled about its area centroid so that its area is `ratio` times the
+    /// unscaled one (the paper's larger loop is `ratio ≈ 1.1`).
+    pub fn with_area_ratio(mut self, ratio: f64) -> Result<Self, LoopError> {
+        if !(ratio.is_finite() && ratio > 0.0) {
+            return Err(LoopError {
+                field: "area ratio",
+                requirement: "finite and > 0",
+            });
+        }
+        self.scale = sqrt(ratio);
+        Ok(self)
+    }
+
+    /// The same loop at another frequency.
+    pub fn with_frequency(mut self, frequency: f64) -> Result<Self, LoopError> {
+        if !(frequency.is_finite() && frequency > 0.0) {
+            return Err(LoopError {
+                field: "frequency",
+                requirement: "finite and > 0 (cycles/s)",
+            });
+        }
+        self.frequency = frequency;
+        Ok(self)
+    }
+
+    /// The default design loop (an assumption, DESIGN.md §9: the paper's "area originally
+    /// considered in the design of the cilia" is not given). A smooth loop in bending-angle
+    /// space that mimics a biological beat:
+    /// `θ1 = 0.8 + 0.55 cos φ`, `θ2 = 0.8 − 0.55 sin φ` (rad), `q_i = θ_i / L_i`.
+    /// For `φ ∈ (0, π)` the base unbends with the tip segment nearly straight (effective
+    /// stroke); for `φ ∈ (π, 2π)` it bends back with the tip segment curled (recovery stroke).
+    /// Both angles stay in `[0.25, 1.35]` rad: bent one way (`q > 0`, where a pneumatic segment
+    /// can go and `J_tip` is regular), clear of the straight pose, and within the ~110° that the
+    /// valves' full pressure reaches quasi-statically on the default cilium.
+    ///
+    /// # Example
+    /// ```
+    /// let l = cilia::CiliumParams::nominal().length;
+    /// let lp = cilia::TipLoop::design(l, 0.5).unwrap();
+    /// // Traversed counter-clockwise in the x-y plane: positive signed area, about 3.9 mm².
+    /// assert!((lp.area() - 3.89e-6).abs() < 0.01e-6);
+    /// ```
+    pub fn design(length: [f64; 2], frequency: f64) -> Result<Self, LoopError> {
+        let (c, a) = (0.8, 0.55);
+        let curve = FourierCurve::ellipse(
+            [c / length[0], c / length[1]],
+            [a / length[0], 0.0],
+            [0.0, -a / length[1]],
+        );
+        Self::new(LoopShape::Curvature { curve, length }, frequency, 0.0)
+    }
+
+    /// Signed area of the (scaled) loop (m²): positive counter-clockwise.
+    pub fn area(&self) -> f64 {
+        self.base_area * self.scale * self.scale
+    }
+
+    /// Area centroid (m), the fixed point of the scaling.
+    pub fn centroid(&self) -> Vector2<f64> {
+        self.centroid
+    }
+
+    /// Frequency (cycles/s).
+    pub fn frequency(&self) -> f64 {
+        self.frequency
+    }
+
+    /// Period (s).
+    pub fn period(&self) -> f64 {
+        1.0 / self.frequency
+    }
+
+    /// Linear scale factor about the centroid (`√ratio`).
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// The shape.
+    pub fn shape(&self) -> &LoopShape {
+        &self.shape
+    }
+
+    /// Tip position at phase `φ` (no time dependence), for plotting and metrics.
+    pub fn point_at_phase(&self, phi: f64) -> Vector2<f64> {
+        let c = self.shape.eval(phi);
+        self.centroid + (c.value - self.centroid) * self.scale
+    }
+}
+
+impl TipPath for TipLoop {
+    #[inline]
+    fn sample(&self, t: f64) -> PathSample {
+        let w = 2.0 * PI * self.frequency;
+        let c = self.shape.eval(w * t + self.phase);
+        PathSample {
+            position: self.centroid + (c.value - self.centroid) * self.scale,
+            velocity: c.d1 * (self.scale * w),
+            acceleration: c.d2 * (self.scale * w * w),
+        }
+    }
+}

@@ -1,0 +1,244 @@
+//! Dynamics identities (DESIGN.md §4): M symmetric positive definite, M from the kinetic
+//! energy of independently computed body velocities, Ṁ − 2C skew-symmetric, energy balance,
+//! and RK4's convergence order.
+
+mod common;
+
+use cilia::dynamics::{
+    coriolis, damping_matrix, forward_dynamics, kinetic_energy, mass_matrix, potential_energy,
+};
+use cilia::integrate::{rk4_step, State};
+use cilia::{CiliumParams, DampingModel};
+use common::{configurations, fd_matrix, point_by_integration, rel, simpson2, tangent_angle};
+use nalgebra::{Matrix2, Vector2};
+
+fn params() -> CiliumParams {
+    CiliumParams::nominal()
+}
+
+#[test]
+fn mass_matrix_is_symmetric_positive_definite() {
+    let p = params();
+    for q in configurations(&p.length, 50, 10) {
+        let m = mass_matrix(&p, &q).m;
+        assert_eq!(m, m.transpose());
+        assert!(
+            m[(0, 0)] > 0.0 && m.determinant() > 0.0,
+            "M not PD at {q:?}"
+        );
+    }
+}
+
+/// Kinetic energy of the lumped bodies with centre-of-mass velocities from finite differences
+/// of arc-averaged backbone points (the backbone itself by integrating the tangent angle).
+fn kinetic_energy_independent(p: &CiliumParams, q: &Vector2<f64>, qd: &Vector2<f64>) -> f64 {
+    let l = p.length;
+    let com = |q: &Vector2<f64>, i: usize| {
+        let (a, b) = if i == 0 {
+            (0.0, l[0])
+        } else {
+            (l[0], l[0] + l[1])
+        };
+        simpson2(|s| point_by_integration(&l, q, s), a, b, 60) / l[i]
+    };
+    let h = 1e-3 / qd.norm();
+    let mut t = 0.0;
+    for i in 0..2 {
+        let v = (com(&(q + qd * h), i) - com(&(q - qd * h), i)) / (2.0 * h);
+        let mid = if i == 0 {
+            0.5 * l[0]
+        } else {
+            l[0] + 0.5 * l[1]
+        };
+        let w = (tangent_angle(&l, &(q + qd * h), mid) - tangent_angle(&l, &(q - qd * h), mid))
+            / (2.0 * h);
+        t += 0.5 * p.inertial_mass(i) * v.norm_squared() + 0.5 * p.inertia[i] * w * w;
+    }
+    t
+}
+
+#[test]
+fn mass_matrix_reproduces_the_kinetic_energy_of_the_bodies() {
+    let p = params();
+    for q in configurations(&p.length, 6, 11) {
+        // Polarization of T = ½ q̇ᵀ M q̇: M_jk = (T(e_j + e_k) − T(e_j − e_k)) / 2, M_jj = T(2 e_j) / 2.
+        let e = [Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0)];
+        let mut m_indep = Matrix2::zeros();
+        for j in 0..2 {
+            for k in 0..2 {
+                let plus = kinetic_energy_independent(&p, &q, &(e[j] + e[k]));
+                let minus = if j == k {
+                    0.0
+                } else {
+                    kinetic_energy_independent(&p, &q, &(e[j] - e[k]))
+                };
+                m_indep[(j, k)] = if j == k {
+                    plus / 2.0
+                } else {
+                    (plus - minus) / 2.0
+                };
+            }
+        }
+        let m = mass_matrix(&p, &q).m;
+        assert!(
+            rel(&m, &m_indep, 0.0) < 1e-7,
+            "M at {q:?}: {m} vs {m_indep}: {}",
+            rel(&m, &m_indep, 0.0)
+        );
+        let qd = Vector2::new(3.0, -2.0);
+        let t = kinetic_energy(&p, &q, &qd);
+        assert!((t - kinetic_energy_independent(&p, &q, &qd)).abs() < 1e-7 * t);
+    }
+}
+
+#[test]
+fn mass_matrix_gradient_matches_finite_differences() {
+    let p = params();
+    for q in configurations(&p.length, 20, 12) {
+        let mm = mass_matrix(&p, &q);
+        // The gradient vanishes at q = 0 (M is even in q): compare on the scale |M|·L.
+        let floor = mm.m.norm() * p.length[1];
+        for k in 0..2 {
+            let fd = fd_matrix(|x| mass_matrix(&p, x).m, &q, k, 1e-2);
+            assert!(rel(&mm.gradient[k], &fd, floor) < 1e-8, "dM/dq{k} at {q:?}");
+        }
+    }
+}
+
+#[test]
+fn mdot_minus_two_c_is_skew_symmetric() {
+    let p = params();
+    for (n, q) in configurations(&p.length, 30, 13).into_iter().enumerate() {
+        let qd = Vector2::new(
+            500.0 * (n as f64 + 1.0).cos(),
+            300.0 * (n as f64).sin() + 50.0,
+        );
+        let h = 1e-6;
+        let mdot =
+            (mass_matrix(&p, &(q + qd * h)).m - mass_matrix(&p, &(q - qd * h)).m) / (2.0 * h);
+        let n_mat = mdot - coriolis(&p, &q, &qd) * 2.0;
+        let sym = n_mat + n_mat.transpose();
+        let scale = mass_matrix(&p, &q).m.norm() * p.length[1] * qd.norm();
+        assert!(sym.norm() < 1e-8 * scale, "Ṁ − 2C not skew at {q:?}: {sym}");
+    }
+}
+
+fn energy(p: &CiliumParams, x: &State) -> f64 {
+    kinetic_energy(p, &x.q, &x.qd) + potential_energy(p, &x.q)
+}
+
+fn undamped() -> CiliumParams {
+    let mut p = params();
+    p.damping = [[0.0; 3]; 2];
+    p
+}
+
+#[test]
+fn undamped_unforced_rk4_conserves_energy_at_fourth_order() {
+    let p = undamped();
+    let x0 = State {
+        q: Vector2::new(1.2 / p.length[0], -0.8 / p.length[1]),
+        qd: Vector2::zeros(),
+    };
+    let t_end = 0.02;
+    let run = |dt: f64| {
+        let n = (t_end / dt).round() as usize;
+        let mut x = x0;
+        for _ in 0..n {
+            x = rk4_step(&p, &x, &Vector2::zeros(), dt).unwrap();
+        }
+        x
+    };
+    let reference = run(5e-7);
+    let e0 = energy(&p, &x0);
+    let dts = [1.6e-5, 8e-6, 4e-6];
+    let states: Vec<State> = dts.iter().map(|&dt| run(dt)).collect();
+    let state_err: Vec<f64> = states.iter().map(|x| (x.q - reference.q).norm()).collect();
+    let energy_err: Vec<f64> = states.iter().map(|x| (energy(&p, x) - e0).abs()).collect();
+    for k in 0..2 {
+        let order = (state_err[k] / state_err[k + 1]).log2();
+        assert!(
+            (3.7..4.3).contains(&order),
+            "state convergence order {order} ({state_err:?})"
+        );
+    }
+    // The energy error converges at least as fast (near-linear oscillations give ~5); at the
+    // finest step it reaches rounding, so the order is read off the coarser pair.
+    let e_order = (energy_err[0] / energy_err[1]).log2();
+    assert!(
+        e_order > 3.7,
+        "energy convergence order {e_order} ({energy_err:?})"
+    );
+    assert!(
+        energy_err.iter().all(|&e| e < 1e-9 * e0),
+        "{energy_err:?} vs E = {e0}"
+    );
+}
+
+#[test]
+fn with_damping_energy_decays_at_the_dissipated_power() {
+    for model in [DampingModel::Diagonal, DampingModel::FullDrag] {
+        let mut p = params();
+        p.damping_model = model;
+        p.gravity = [0.0, -9.81];
+        let pressure = Vector2::new(30e3, 50e3);
+        let mut x = State {
+            q: Vector2::new(0.9 / p.length[0], 0.4 / p.length[1]),
+            qd: Vector2::new(-300.0, 200.0),
+        };
+        let dt = 5e-8;
+        for _ in 0..800 {
+            x = rk4_step(&p, &x, &pressure, dt).unwrap();
+        }
+        let xm = rk4_step(&p, &x, &pressure, -dt).unwrap();
+        let xp = rk4_step(&p, &x, &pressure, dt).unwrap();
+        let de_dt = (energy(&p, &xp) - energy(&p, &xm)) / (2.0 * dt);
+        let dissipated = x.qd.dot(&(damping_matrix(&p, &x.q) * x.qd));
+        let supplied = x.qd[0] * p.area[0] * pressure[0] + x.qd[1] * p.area[1] * pressure[1];
+        let want = supplied - dissipated;
+        assert!(
+            (de_dt - want).abs() < 1e-6 * dissipated.abs(),
+            "{model:?}: dE/dt {de_dt} vs {want}"
+        );
+    }
+}
+
+#[test]
+fn forward_dynamics_rejects_non_finite_input_without_panicking() {
+    let p = params();
+    let ok = Vector2::new(1.0, 1.0);
+    let bad = Vector2::new(f64::NAN, 0.0);
+    assert!(forward_dynamics(&p, &bad, &ok, &ok).is_err());
+    assert!(forward_dynamics(&p, &ok, &Vector2::new(0.0, f64::INFINITY), &ok).is_err());
+    assert!(forward_dynamics(&p, &ok, &ok, &bad).is_err());
+    let mut broken = p;
+    broken.mass = [0.0, 0.0];
+    broken.added_mass = [0.0, 0.0];
+    broken.inertia = [0.0, 0.0];
+    assert!(forward_dynamics(&broken, &ok, &ok, &ok).is_err());
+}
+
+#[test]
+fn gravity_is_buoyancy_corrected_and_conservative() {
+    let mut p = params();
+    p.gravity = [0.0, -9.81];
+    // Generalized gravity force is the gradient of the gravity potential.
+    for q in configurations(&p.length, 10, 14) {
+        let g = mass_matrix(&p, &q).gravity;
+        let h = 1e-2;
+        for k in 0..2 {
+            let mut e = Vector2::zeros();
+            e[k] = h;
+            let v = |x: &Vector2<f64>| {
+                potential_energy(&p, x)
+                    - 0.5 * (p.stiffness[0] * x[0] * x[0] + p.stiffness[1] * x[1] * x[1])
+            };
+            let fd = (v(&(q + e)) - v(&(q - e))) / (2.0 * h);
+            let scale = p.buoyant_mass(0).abs() * 9.81 * p.length[0] * p.length[0];
+            assert!((g[k] - fd).abs() < 1e-8 * scale, "G at {q:?}");
+        }
+    }
+    // PDMS (1030) is lighter than glycerol (1261): the buoyant cilium is pushed up, so bending
+    // under "gravity" along −y raises potential energy less than it would in air.
+    assert!(p.buoyant_mass(0) < 0.0);
+}

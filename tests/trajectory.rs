@@ -1,0 +1,192 @@
+//! Desired loops, the trapezoid, and the metrics against closed-form geometry.
+
+use approx::assert_relative_eq;
+use cilia::metrics::{convergence_time, error_stats, last_cycle_start, swept_area};
+use cilia::trajectory::{FourierCurve, LoopShape, TipPath, MAX_HARMONICS};
+use cilia::{TipLoop, TrapezoidWave};
+use core::f64::consts::PI;
+use nalgebra::Vector2;
+
+const L: [f64; 2] = [3e-3, 5e-3];
+
+fn rich_curve() -> FourierCurve {
+    let mut c = FourierCurve::ellipse([250.0, 160.0], [150.0, 20.0], [-10.0, -100.0]);
+    c.order = 3;
+    c.cos[1] = [20.0, -5.0];
+    c.sin[2] = [3.0, 8.0];
+    c
+}
+
+#[test]
+fn loop_derivatives_match_finite_differences_in_time() {
+    let shapes = [
+        LoopShape::Curvature {
+            curve: rich_curve(),
+            length: L,
+        },
+        LoopShape::Cartesian(FourierCurve::ellipse(
+            [1e-3, 6e-3],
+            [1e-3, 2e-4],
+            [3e-4, -5e-4],
+        )),
+    ];
+    for shape in shapes {
+        let path = TipLoop::new(shape, 0.7, 0.3)
+            .unwrap()
+            .with_area_ratio(1.1)
+            .unwrap();
+        for t in [0.0, 0.31, 1.07] {
+            let h = 1e-5;
+            let s = path.sample(t);
+            let fd_v = (path.sample(t + h).position - path.sample(t - h).position) / (2.0 * h);
+            let fd_a = (path.sample(t + h).velocity - path.sample(t - h).velocity) / (2.0 * h);
+            assert!((fd_v - s.velocity).norm() < 1e-7 * s.velocity.norm());
+            assert!((fd_a - s.acceleration).norm() < 1e-6 * s.acceleration.norm());
+        }
+    }
+}
+
+#[test]
+fn ellipse_area_and_centroid_are_exact() {
+    let (a, b) = (2e-3, 0.5e-3);
+    let curve = FourierCurve::ellipse([1e-3, 7e-3], [a, 0.0], [0.0, b]);
+    let path = TipLoop::new(LoopShape::Cartesian(curve), 1.0, 0.0).unwrap();
+    assert_relative_eq!(path.area(), PI * a * b, max_relative = 1e-13);
+    assert_relative_eq!(
+        path.centroid(),
+        Vector2::new(1e-3, 7e-3),
+        max_relative = 1e-12
+    );
+    // Scaling about the centroid multiplies the area and keeps the centroid.
+    let big = path.with_area_ratio(1.1).unwrap();
+    assert_relative_eq!(big.area(), 1.1 * PI * a * b, max_relative = 1e-13);
+    let far = big.point_at_phase(0.0) - big.centroid();
+    assert_relative_eq!(far.norm(), 1.1f64.sqrt() * a, max_relative = 1e-12);
+    // Reversed traversal flips the sign.
+    let cw = FourierCurve::ellipse([0.0, 0.0], [a, 0.0], [0.0, -b]);
+    assert_relative_eq!(
+        TipLoop::new(LoopShape::Cartesian(cw), 1.0, 0.0)
+            .unwrap()
+            .area(),
+        -PI * a * b,
+        max_relative = 1e-13
+    );
+}
+
+#[test]
+fn loop_area_matches_a_fine_shoelace_polygon() {
+    let path = TipLoop::new(
+        LoopShape::Curvature {
+            curve: rich_curve(),
+            length: L,
+        },
+        1.0,
+        0.0,
+    )
+    .unwrap();
+    let n = 20_000;
+    let poly = (0..n).map(|k| path.point_at_phase(2.0 * PI * k as f64 / n as f64));
+    assert_relative_eq!(swept_area(poly), path.area(), max_relative = 1e-7);
+}
+
+#[test]
+fn design_loop_stays_in_the_reachable_bent_region() {
+    let path = TipLoop::design(L, 0.5).unwrap();
+    let LoopShape::Curvature { curve, .. } = *path.shape() else {
+        panic!("design loop is a curvature loop")
+    };
+    for k in 0..360 {
+        let q = curve.eval(k as f64 * PI / 180.0).value;
+        for i in 0..2 {
+            let theta = q[i] * L[i];
+            assert!(
+                (0.25 - 1e-12..=1.35 + 1e-12).contains(&theta),
+                "θ{i} = {theta}"
+            );
+        }
+    }
+    assert!(path.area() > 0.0);
+}
+
+#[test]
+fn invalid_loops_are_rejected_with_the_argument_named() {
+    let c = FourierCurve::ellipse([0.0; 2], [1.0, 0.0], [0.0, 1.0]);
+    assert_eq!(
+        TipLoop::new(LoopShape::Cartesian(c), 0.0, 0.0)
+            .unwrap_err()
+            .field,
+        "frequency"
+    );
+    assert_eq!(
+        TipLoop::new(LoopShape::Cartesian(c), f64::NAN, 0.0)
+            .unwrap_err()
+            .field,
+        "frequency"
+    );
+    let flat = FourierCurve::ellipse([0.0; 2], [1.0, 0.0], [2.0, 0.0]);
+    assert_eq!(
+        TipLoop::new(LoopShape::Cartesian(flat), 1.0, 0.0)
+            .unwrap_err()
+            .field,
+        "shape"
+    );
+    let mut bad = c;
+    bad.order = MAX_HARMONICS + 1;
+    assert_eq!(
+        TipLoop::new(LoopShape::Cartesian(bad), 1.0, 0.0)
+            .unwrap_err()
+            .field,
+        "order"
+    );
+    let ok = TipLoop::new(LoopShape::Cartesian(c), 1.0, 0.0).unwrap();
+    assert_eq!(ok.with_area_ratio(-1.0).unwrap_err().field, "area ratio");
+}
+
+#[test]
+fn trapezoid_has_the_papers_shape() {
+    let w = TrapezoidWave::paper(8.0);
+    w.validate().unwrap();
+    let at = |t: f64| w.sample(t);
+    assert_eq!(at(0.0), Vector2::new(0.0, 0.0));
+    assert_relative_eq!(at(0.4), Vector2::new(60e3, 70e3), max_relative = 1e-12);
+    assert_eq!(at(0.8), Vector2::new(120e3, 140e3));
+    assert_eq!(at(4.0), Vector2::new(120e3, 140e3));
+    assert_relative_eq!(at(4.4), Vector2::new(60e3, 70e3), max_relative = 1e-12);
+    assert_eq!(at(5.0), Vector2::zeros());
+    assert_relative_eq!(at(8.4), at(0.4), max_relative = 1e-12);
+    assert_relative_eq!(at(-7.6), at(0.4), max_relative = 1e-12);
+    assert_eq!(w.switch_offsets(), [0.0, 0.8, 4.0, 4.8]);
+    let mut bad = w;
+    bad.hold = 0.95;
+    assert_eq!(bad.validate().unwrap_err().field, "rise + hold + fall");
+    bad = w;
+    bad.period = 0.0;
+    assert_eq!(bad.validate().unwrap_err().field, "period");
+}
+
+#[test]
+fn metrics_helpers_follow_their_definitions() {
+    // A regular N-gon inscribed in a circle of radius r has area (N/2) r² sin(2π/N).
+    let (r, n) = (2.0, 64);
+    let poly = (0..n).map(|k| {
+        Vector2::new(
+            r * (2.0 * PI * k as f64 / n as f64).cos(),
+            r * (2.0 * PI * k as f64 / n as f64).sin(),
+        )
+    });
+    assert_relative_eq!(
+        swept_area(poly),
+        0.5 * n as f64 * r * r * (2.0 * PI / n as f64).sin(),
+        max_relative = 1e-14
+    );
+    let time: Vec<f64> = (0..=100).map(|k| k as f64 * 0.1).collect();
+    assert_eq!(last_cycle_start(&time, 2.5), Some(75));
+    assert_eq!(last_cycle_start(&time, 20.0), None);
+    let s = error_stats([3.0, 4.0]);
+    assert_relative_eq!(s.rms, (12.5f64).sqrt());
+    assert_eq!(s.max, 4.0);
+    let err = [5.0, 3.0, 0.5, 2.0, 0.4, 0.3, 0.2];
+    let t = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+    assert_eq!(convergence_time(&t, &err, 1.0), Some(4.0));
+    assert_eq!(convergence_time(&t, &[2.0, 2.0], 1.0), None);
+}
