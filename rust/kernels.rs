@@ -117,49 +117,50 @@ fn odd_series(t: f64, s: &Series) -> Jet {
 }
 
 /// `sin(t)/t` with derivatives, given `sin t` and `cos t` (so callers share one `sin_cos`).
-#[inline]
+#[inline(always)]
 pub fn sin_over_t_sc(t: f64, sin_t: f64, cos_t: f64) -> Jet {
     if t.abs() < SERIES_SWITCH {
         return even_series(t, &SIN_OVER_T);
     }
     // t f = sin t  ⇒  f + t f' = cos t  ⇒  2 f' + t f'' = −sin t.
-    let value = sin_t / t;
-    let d1 = (cos_t - value) / t;
-    let d2 = (-sin_t - 2.0 * d1) / t;
+    let inv = 1.0 / t;
+    let value = sin_t * inv;
+    let d1 = (cos_t - value) * inv;
+    let d2 = (-sin_t - 2.0 * d1) * inv;
     Jet { value, d1, d2 }
 }
 
 /// `(1 − cos t)/t²` with derivatives, given `sin t` and `cos t`.
-#[inline]
+#[inline(always)]
 pub fn one_minus_cos_over_t2_sc(t: f64, sin_t: f64, cos_t: f64) -> Jet {
     if t.abs() < SERIES_SWITCH {
         return even_series(t, &ONE_MINUS_COS_OVER_T2);
     }
     // t² f = 1 − cos t  ⇒  2t f + t² f' = sin t  ⇒  2f + 4t f' + t² f'' = cos t.
-    let t2 = t * t;
-    let value = (1.0 - cos_t) / t2;
-    let d1 = (sin_t - 2.0 * t * value) / t2;
-    let d2 = (cos_t - 2.0 * value - 4.0 * t * d1) / t2;
+    let inv = 1.0 / (t * t);
+    let value = (1.0 - cos_t) * inv;
+    let d1 = (sin_t - 2.0 * t * value) * inv;
+    let d2 = (cos_t - 2.0 * value - 4.0 * t * d1) * inv;
     Jet { value, d1, d2 }
 }
 
 /// `(t − sin t)/t²` with derivatives, given `sin t` and `cos t`.
-#[inline]
+#[inline(always)]
 pub fn t_minus_sin_over_t2_sc(t: f64, sin_t: f64, cos_t: f64) -> Jet {
     if t.abs() < SERIES_SWITCH {
         return odd_series(t, &T_MINUS_SIN_OVER_T2);
     }
     // t² f = t − sin t  ⇒  2t f + t² f' = 1 − cos t  ⇒  2f + 4t f' + t² f'' = sin t.
-    let t2 = t * t;
-    let value = (t - sin_t) / t2;
-    let d1 = (1.0 - cos_t - 2.0 * t * value) / t2;
-    let d2 = (sin_t - 2.0 * value - 4.0 * t * d1) / t2;
+    let inv = 1.0 / (t * t);
+    let value = (t - sin_t) * inv;
+    let d1 = (1.0 - cos_t - 2.0 * t * value) * inv;
+    let d2 = (sin_t - 2.0 * value - 4.0 * t * d1) * inv;
     Jet { value, d1, d2 }
 }
 
 /// `(1 − cos t)/t = t · (1 − cos t)/t²` with derivatives (product rule, so it inherits the
 /// smoothness of [`one_minus_cos_over_t2_sc`]).
-#[inline]
+#[inline(always)]
 pub fn one_minus_cos_over_t_sc(t: f64, sin_t: f64, cos_t: f64) -> Jet {
     let c = one_minus_cos_over_t2_sc(t, sin_t, cos_t);
     Jet {

@@ -55,7 +55,7 @@ pub(crate) fn local_point(q: f64, sigma: f64) -> (VecJet, f64, f64) {
 }
 
 /// [`local_point`] given `(sin t, cos t)`.
-#[inline]
+#[inline(always)]
 pub(crate) fn local_point_sc(q: f64, sigma: f64, s: f64, c: f64) -> VecJet {
     let t = q * sigma;
     let x = one_minus_cos_over_t_sc(t, s, c);
@@ -70,7 +70,7 @@ pub(crate) fn local_point_sc(q: f64, sigma: f64, s: f64, c: f64) -> VecJet {
 
 /// Centre of mass of a uniform arc of curvature `q` and length `l`, in the segment frame:
 /// `L·[(θ − sin θ)/θ², (1 − cos θ)/θ²]`, `θ = qL` (DESIGN.md §4); `(s, c) = sin_cos(θ)`.
-#[inline]
+#[inline(always)]
 fn local_center_of_mass_sc(q: f64, l: f64, s: f64, c: f64) -> VecJet {
     let t = q * l;
     let x = t_minus_sin_over_t2_sc(t, s, c);

@@ -57,6 +57,8 @@ pub mod pressure;
 pub mod quadrature;
 pub mod reference;
 #[cfg(feature = "std")]
+pub mod schedule;
+#[cfg(feature = "std")]
 pub mod simulate;
 pub mod trajectory;
 

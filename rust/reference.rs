@@ -14,7 +14,7 @@
 //! finite differences of `q̄'` everywhere, and equals the formula above where `λ = 0`.
 
 use crate::kinematics::tip;
-use crate::math::{hypot, sqrt};
+use crate::math::sqrt;
 use crate::trajectory::{PathSample, TipPath};
 use nalgebra::{Matrix2, Vector2};
 
@@ -108,7 +108,9 @@ struct SmallestSingular {
 fn smallest_singular(j: &Matrix2<f64>) -> SmallestSingular {
     let g = j.transpose() * j;
     let (a, b, c) = (g[(0, 0)], g[(0, 1)], g[(1, 1)]);
-    let r = hypot(0.5 * (a - c), b);
+    // The entries are ~L⁴ ≈ 1e-10 m⁴: squaring them cannot overflow or underflow.
+    let half = 0.5 * (a - c);
+    let r = sqrt(half * half + b * b);
     let mu_max = 0.5 * (a + c) + r;
     let det = j.determinant();
     // μ_min = det(JᵀJ)/μ_max = det(J)²/μ_max avoids the cancellation in mean − r.

@@ -164,6 +164,11 @@ pub enum SimulationErrorKind {
     },
     /// The dynamics could not be evaluated.
     Model(ModelError),
+    /// The observer asked to stop (e.g. the user pressed Ctrl-C).
+    Cancelled {
+        /// Time reached (s).
+        time: f64,
+    },
     /// The controller failed.
     Control {
         /// Time of the failed update (s).
@@ -218,6 +223,7 @@ impl fmt::Display for SimulationErrorKind {
                 }
             }
             Self::Model(e) => write!(f, "dynamics: {e}"),
+            Self::Cancelled { time } => write!(f, "simulation cancelled at t = {time:.6} s"),
             Self::Control { time, error } => {
                 write!(f, "controller failed at t = {time:.6} s: {error}")
             }
@@ -288,6 +294,19 @@ pub fn simulate<C: Controller>(
     controller: &C,
     x0: State,
     cfg: &SimulationConfig,
+) -> Result<Trajectory, Box<SimulationError>> {
+    simulate_observed(plant, controller, x0, cfg, |_| true)
+}
+
+/// [`simulate`] with an observer called with the completed fraction about a hundred times per
+/// run (for progress bars); when it returns `false` the run stops with
+/// [`SimulationErrorKind::Cancelled`] and keeps its record.
+pub fn simulate_observed<C: Controller>(
+    plant: &CiliumParams,
+    controller: &C,
+    x0: State,
+    cfg: &SimulationConfig,
+    mut observer: impl FnMut(f64) -> bool,
 ) -> Result<Trajectory, Box<SimulationError>> {
     let fail = |kind, partial| Box::new(SimulationError { kind, partial });
     if let Err(kind) = cfg.validate() {
@@ -365,7 +384,14 @@ pub fn simulate<C: Controller>(
         });
     };
     push(&mut record, 0.0, &ext, command);
+    let report_every = (n / 100).max(1);
     for k in 1..=n {
+        if k % report_every == 0 && !observer(k as f64 / n as f64) {
+            let kind = SimulationErrorKind::Cancelled {
+                time: (k - 1) as f64 * cfg.dt,
+            };
+            return Err(fail(kind, record));
+        }
         let t_prev = (k - 1) as f64 * cfg.dt;
         let committed = command.pressure;
         let mut stage = 0;
@@ -463,6 +489,9 @@ pub struct Metrics {
     pub convergence_time: Option<f64>,
     /// Mean applied pressure per segment over the last cycle (Pa).
     pub mean_pressure: [f64; 2],
+    /// Root-mean-square applied pressure per segment over the last cycle (Pa). Unlike the mean,
+    /// it grows with frequency: the damping term `D(q) q̇` averages to zero over a cycle.
+    pub rms_pressure: [f64; 2],
     /// Peak applied pressure per segment over the last cycle (Pa).
     pub peak_pressure: [f64; 2],
     /// Fraction of the run's samples in which each valve was saturated.
@@ -499,10 +528,13 @@ impl Trajectory {
         };
         let stats = error_stats(cycle_errors());
         let mut mean = [0.0; 2];
+        let mut square = [0.0; 2];
         let mut peak = [f64::NEG_INFINITY; 2];
+        let count = polygon.len().max(1) as f64;
         for s in polygon {
             for i in 0..2 {
-                mean[i] += s.pressure[i] / polygon.len().max(1) as f64;
+                mean[i] += s.pressure[i] / count;
+                square[i] += s.pressure[i] * s.pressure[i] / count;
                 peak[i] = peak[i].max(s.pressure[i]);
             }
         }
@@ -526,6 +558,7 @@ impl Trajectory {
                 None
             },
             mean_pressure: mean,
+            rms_pressure: square.map(f64::sqrt),
             peak_pressure: peak,
             saturation_fraction: sat,
             full_cycle: start.is_some(),

@@ -158,7 +158,10 @@ fn diagonal_fit_captures_the_diagonal_of_the_full_drag() {
     // The shipped default is this fit.
     for i in 0..2 {
         for k in 0..3 {
-            assert!((fit[i][k] - p.damping[i][k]).abs() <= 1e-9 * fit[i][k].abs());
+            assert!(
+                (fit[i][k] - p.damping[i][k]).abs() <= 1e-13 * fit[i][k].abs(),
+                "damping[{i}][{k}]"
+            );
         }
     }
     // d0,1 includes segment 2 dragged sideways by q1: it is D_full,11(0), not d L1⁵/20.

@@ -42,7 +42,14 @@ impl<P: TipPath> Firmware<P> {
     fn new(controller: TrackingController<P>, period: f64, q0: [f64; 2]) -> Option<Self> {
         let q0 = Vector2::new(q0[0], q0[1]);
         let memory = controller.start(0.0, &q0, &Vector2::zeros()).ok()?;
-        Some(Self { controller, memory, period, q_last: q0, qd_filtered: Vector2::zeros(), rate_filter: 2e-3 })
+        Some(Self {
+            controller,
+            memory,
+            period,
+            q_last: q0,
+            qd_filtered: Vector2::zeros(),
+            rate_filter: 2e-3,
+        })
     }
 
     /// One control period: measure, estimate, update, command. On a controller error the
@@ -54,7 +61,10 @@ impl<P: TipPath> Firmware<P> {
         let a = self.period / (self.period + self.rate_filter);
         self.qd_filtered += (raw_rate - self.qd_filtered) * a;
         self.q_last = q;
-        match self.controller.update(&mut self.memory, t, &q, &self.qd_filtered) {
+        match self
+            .controller
+            .update(&mut self.memory, t, &q, &self.qd_filtered)
+        {
             Ok(out) => {
                 hardware.command([out.pressure[0], out.pressure[1]]);
                 true
@@ -113,7 +123,12 @@ fn run() -> Option<f64> {
     let period = 1e-3; // 1 kHz control loop
     let q0 = [1.35 / model.length[0], 0.8 / model.length[1]];
     let mut firmware = Firmware::new(controller, period, q0)?;
-    let mut cilium = SimulatedCilium { params: plant, state: State::at_rest(Vector2::new(q0[0], q0[1])), pressure: Vector2::zeros(), dt: 5e-5 };
+    let mut cilium = SimulatedCilium {
+        params: plant,
+        state: State::at_rest(Vector2::new(q0[0], q0[1])),
+        pressure: Vector2::zeros(),
+        dt: 5e-5,
+    };
 
     let ticks = 8000; // 8 s: four beats
     let mut worst = 0.0f64;

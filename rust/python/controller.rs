@@ -1,0 +1,326 @@
+//! `cilia._cilia.Controller`: the tracking controller with its memory, steppable from Python
+//! (hardware loops) and usable by the simulators.
+
+use super::convert::{params_from_dict, params_to_dict, value_error};
+use super::paths::PyTipLoop;
+use crate::control::{ControlOutput, Controller, PressureLaw, TrackingController, TrackingState};
+use crate::reference::ClikConfig;
+use crate::trajectory::TipLoop;
+use nalgebra::Vector2;
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// Two finite numbers from a float64 array (fast path) or any sequence.
+pub fn pair_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector2<f64>> {
+    let v = match obj.cast::<PyArray1<f64>>() {
+        Ok(a) if a.len() == 2 => match (a.get_owned(0), a.get_owned(1)) {
+            (Some(x), Some(y)) => Vector2::new(x, y),
+            _ => return Err(value_error(format!("{name} must hold two numbers"))),
+        },
+        _ => {
+            let [x, y]: [f64; 2] = obj.extract().map_err(|_| {
+                value_error(format!("{name} must be two numbers (one per segment)"))
+            })?;
+            Vector2::new(x, y)
+        }
+    };
+    if !(v[0].is_finite() && v[1].is_finite()) {
+        return Err(value_error(format!(
+            "{name} must be finite (no NaN or inf)"
+        )));
+    }
+    Ok(v)
+}
+
+fn gains(obj: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<Option<[f64; 2]>> {
+    let Some(o) = obj else { return Ok(None) };
+    if let Ok(x) = o.extract::<f64>() {
+        return Ok(Some([x, x]));
+    }
+    o.extract::<[f64; 2]>().map(Some).map_err(|_| {
+        value_error(format!(
+            "{name} must be a number or two numbers (one per segment)"
+        ))
+    })
+}
+
+fn check_gain(v: f64, name: &str) -> PyResult<f64> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(value_error(format!(
+            "{name} must be finite and >= 0, got {v}"
+        )))
+    }
+}
+
+/// The paper's two-stage controller (or its robust variant) with its memory.
+#[pyclass(module = "cilia._cilia", name = "Controller")]
+pub struct PyController {
+    pub inner: TrackingController<TipLoop>,
+    state: Option<TrackingState>,
+    last: Option<ControlOutput>,
+    law_name: &'static str,
+}
+
+impl PyController {
+    /// Replaces the memory (after a loop run elsewhere, e.g. on an external plant).
+    pub fn set_state(&mut self, state: TrackingState) {
+        self.state = Some(state);
+    }
+
+    /// Starts (on the first call) and updates the controller.
+    fn advance(&mut self, t: f64, q: Vector2<f64>, qd: Vector2<f64>) -> PyResult<ControlOutput> {
+        if !t.is_finite() {
+            return Err(value_error("t must be finite (s)"));
+        }
+        let state = match &mut self.state {
+            Some(s) => s,
+            None => {
+                let s = self
+                    .inner
+                    .start(t, &q, &qd)
+                    .map_err(|e| value_error(e.to_string()))?;
+                self.state.insert(s)
+            }
+        };
+        let out = self.inner.update(state, t, &q, &qd).map_err(|e| {
+            value_error(format!(
+                "controller update at t = {t}: {e} (the previous command still applies)"
+            ))
+        })?;
+        self.last = Some(out);
+        Ok(out)
+    }
+}
+
+#[pymethods]
+impl PyController {
+    #[new]
+    #[pyo3(signature = (model, path, law = "paper", *, kp = None, ki = None, kd = None, loop_gain = 10.0,
+                        integral_rate = 20.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: &Bound<'_, PyDict>,
+        path: &PyTipLoop,
+        law: &str,
+        kp: Option<&Bound<'_, PyAny>>,
+        ki: Option<&Bound<'_, PyAny>>,
+        kd: Option<&Bound<'_, PyAny>>,
+        loop_gain: f64,
+        integral_rate: f64,
+        derivative_time: f64,
+        kappa: f64,
+        singular_threshold: f64,
+    ) -> PyResult<Self> {
+        let model = params_from_dict(model)?;
+        if !(kappa.is_finite() && kappa > 0.0) {
+            return Err(value_error(format!(
+                "kappa must be finite and > 0 (1/s), got {kappa}"
+            )));
+        }
+        if !(singular_threshold.is_finite() && (0.0..1.0).contains(&singular_threshold)) {
+            return Err(value_error(format!(
+                "singular_threshold must be in [0, 1), got {singular_threshold}"
+            )));
+        }
+        let (law, law_name) = match law {
+            "paper" | "computed_torque" => {
+                if ki.is_some() {
+                    return Err(value_error("ki applies only to law='robust'"));
+                }
+                let kp = gains(kp, "kp")?.map_or(100.0, |g| g[0]);
+                let kd = gains(kd, "kd")?.map_or(100.0, |g| g[0]);
+                (
+                    PressureLaw::ComputedTorque {
+                        kp: check_gain(kp, "kp")?,
+                        kd: check_gain(kd, "kd")?,
+                    },
+                    "paper",
+                )
+            }
+            "robust" | "feedforward_pid" => {
+                for (v, n) in [
+                    (loop_gain, "loop_gain"),
+                    (integral_rate, "integral_rate"),
+                    (derivative_time, "derivative_time"),
+                ] {
+                    check_gain(v, n)?;
+                }
+                // The defaults of PressureLaw::feedforward_pid: relative to the static gain k/a.
+                let static_gain = [
+                    model.stiffness[0] / model.area[0],
+                    model.stiffness[1] / model.area[1],
+                ];
+                let kp0 = [loop_gain * static_gain[0], loop_gain * static_gain[1]];
+                let ki0 = [kp0[0] * integral_rate, kp0[1] * integral_rate];
+                let kd0 = [kp0[0] * derivative_time, kp0[1] * derivative_time];
+                let kp = gains(kp, "kp")?.unwrap_or(kp0);
+                let ki = gains(ki, "ki")?.unwrap_or(ki0);
+                let kd = gains(kd, "kd")?.unwrap_or(kd0);
+                for i in 0..2 {
+                    check_gain(kp[i], "kp")?;
+                    check_gain(ki[i], "ki")?;
+                    check_gain(kd[i], "kd")?;
+                }
+                (PressureLaw::FeedforwardPid { kp, ki, kd }, "robust")
+            }
+            other => {
+                return Err(value_error(format!(
+                    "law must be 'paper' or 'robust', not '{other}'"
+                )));
+            }
+        };
+        let clik = ClikConfig {
+            kappa,
+            singular_threshold,
+            ..ClikConfig::default()
+        };
+        Ok(Self {
+            inner: TrackingController {
+                path: path.inner,
+                clik,
+                model,
+                law,
+            },
+            state: None,
+            last: None,
+            law_name,
+        })
+    }
+
+    /// Restarts the controller: the reference starts at `q` at time `t`.
+    #[pyo3(signature = (t = 0.0, q = None, qd = None))]
+    fn reset(
+        &mut self,
+        t: f64,
+        q: Option<&Bound<'_, PyAny>>,
+        qd: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let q = q
+            .map(|o| pair_arg(o, "q"))
+            .transpose()?
+            .unwrap_or_else(Vector2::zeros);
+        let qd = qd
+            .map(|o| pair_arg(o, "qd"))
+            .transpose()?
+            .unwrap_or_else(Vector2::zeros);
+        if !t.is_finite() {
+            return Err(value_error("t must be finite (s)"));
+        }
+        self.state = Some(
+            self.inner
+                .start(t, &q, &qd)
+                .map_err(|e| value_error(e.to_string()))?,
+        );
+        self.last = None;
+        Ok(())
+    }
+
+    /// One update with measured `q`, `qd` at time `t`; returns the saturated pressures (Pa) as a
+    /// `(2,)` array. The first call (or the first after `reset()`) starts the reference at `q`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let out = self.advance(t, pair_arg(q, "q")?, pair_arg(qd, "qd")?)?;
+        Ok(PyArray1::from_slice(
+            py,
+            &[out.pressure[0], out.pressure[1]],
+        ))
+    }
+
+    /// [`step`] with scalars in and a tuple out: the lowest-overhead call for tight loops.
+    fn step_values(
+        &mut self,
+        t: f64,
+        q1: f64,
+        q2: f64,
+        qd1: f64,
+        qd2: f64,
+    ) -> PyResult<(f64, f64)> {
+        let (q, qd) = (Vector2::new(q1, q2), Vector2::new(qd1, qd2));
+        if !(q.iter().chain(qd.iter()).all(|v| v.is_finite())) {
+            return Err(value_error(
+                "q1, q2, qd1, qd2 must be finite (no NaN or inf)",
+            ));
+        }
+        let out = self.advance(t, q, qd)?;
+        Ok((out.pressure[0], out.pressure[1]))
+    }
+
+    /// The last update's details as a dict (`pressure`, `unsaturated`, `saturated`, `q_ref`,
+    /// `qd_ref`, `qdd_ref`, `tip_ref`, `condition`, `damping`), or `None` before the first.
+    #[getter]
+    fn last<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(o) = self.last else { return Ok(None) };
+        let d = PyDict::new(py);
+        d.set_item("pressure", [o.pressure[0], o.pressure[1]])?;
+        d.set_item("unsaturated", [o.unsaturated[0], o.unsaturated[1]])?;
+        d.set_item("saturated", o.saturated)?;
+        if let Some(r) = o.reference {
+            d.set_item("q_ref", [r.q[0], r.q[1]])?;
+            d.set_item("qd_ref", [r.qd[0], r.qd[1]])?;
+            d.set_item("qdd_ref", [r.qdd[0], r.qdd[1]])?;
+            d.set_item("tip_ref", [r.tip_desired[0], r.tip_desired[1]])?;
+            d.set_item("condition", r.condition)?;
+            d.set_item("damping", r.damping)?;
+        }
+        Ok(Some(d))
+    }
+
+    /// The controller's model parameters (dict).
+    #[getter]
+    fn model<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        params_to_dict(py, &self.inner.model)
+    }
+
+    /// The desired loop.
+    #[getter]
+    fn path(&self) -> PyTipLoop {
+        PyTipLoop {
+            inner: self.inner.path,
+        }
+    }
+
+    /// `'paper'` or `'robust'`.
+    #[getter]
+    fn law(&self) -> &'static str {
+        self.law_name
+    }
+
+    /// The pressure-law gains as a dict.
+    #[getter]
+    fn gains<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        match self.inner.law {
+            PressureLaw::ComputedTorque { kp, kd } => {
+                d.set_item("kp", kp)?;
+                d.set_item("kd", kd)?;
+            }
+            PressureLaw::FeedforwardPid { kp, ki, kd } => {
+                d.set_item("kp", kp)?;
+                d.set_item("ki", ki)?;
+                d.set_item("kd", kd)?;
+            }
+        }
+        d.set_item("kappa", self.inner.clik.kappa)?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Controller(law='{}', kappa={}, path={})",
+            self.law_name,
+            self.inner.clik.kappa,
+            PyTipLoop {
+                inner: self.inner.path
+            }
+            .__repr__()
+        )
+    }
+}

@@ -1,0 +1,677 @@
+//! Simulation entry points: built-in plant (single and batch, GIL released, rayon), external
+//! Python plants, and metrics of recorded arrays.
+
+use super::controller::{pair_arg, PyController};
+use super::convert::{params_from_dict, rows, value_error};
+use super::SimulationError as PySimulationError;
+use crate::control::{ControlError, ControlOutput, Controller, TrackingController, TrackingState};
+use crate::integrate::State;
+use crate::kinematics::tip;
+use crate::params::CiliumParams;
+use crate::pressure::TrapezoidWave;
+use crate::reference::ReferenceSample;
+use crate::schedule::{Interpolation, PressureSchedule};
+use crate::simulate::{
+    simulate_observed, ControlTiming, Sample, SimulationConfig, SimulationError,
+    SimulationErrorKind, Trajectory,
+};
+use crate::trajectory::TipLoop;
+use nalgebra::Vector2;
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+/// Where the pressures come from (one per run; the size difference between variants does not
+/// matter here).
+#[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
+enum Source {
+    Wave(TrapezoidWave),
+    Schedule(PressureSchedule),
+    Tracking(TrackingController<TipLoop>),
+}
+
+#[derive(Clone)]
+enum SourceState {
+    Open,
+    Tracking(TrackingState),
+}
+
+impl Controller for Source {
+    type State = SourceState;
+
+    fn start(
+        &self,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<SourceState, ControlError> {
+        match self {
+            Self::Tracking(c) => c.start(t, q, qd).map(SourceState::Tracking),
+            _ => Ok(SourceState::Open),
+        }
+    }
+
+    fn update(
+        &self,
+        s: &mut SourceState,
+        t: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Result<ControlOutput, ControlError> {
+        match (self, s) {
+            (Self::Wave(w), _) => w.update(&mut (), t, q, qd),
+            (Self::Schedule(p), _) => p.update(&mut (), t, q, qd),
+            (Self::Tracking(c), SourceState::Tracking(st)) => c.update(st, t, q, qd),
+            (Self::Tracking(_), SourceState::Open) => Err(ControlError::NonFiniteMeasurement),
+        }
+    }
+}
+
+impl Source {
+    /// The period over which cycle metrics are taken, and the desired loop's area.
+    fn cycle(&self) -> (Option<f64>, Option<f64>) {
+        match self {
+            Self::Wave(w) => (Some(w.period), None),
+            Self::Schedule(_) => (None, None),
+            Self::Tracking(c) => (Some(c.path.period()), Some(c.path.area())),
+        }
+    }
+}
+
+fn number<'py>(d: &Bound<'py, PyDict>, key: &str, what: &str) -> PyResult<f64> {
+    d.get_item(key)?
+        .ok_or_else(|| value_error(format!("{what} needs '{key}'")))?
+        .extract::<f64>()
+        .map_err(|_| value_error(format!("{what} '{key}' must be a number")))
+}
+
+fn wave_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrapezoidWave> {
+    let pair = |k: &str| -> PyResult<[f64; 2]> {
+        d.get_item(k)?
+            .ok_or_else(|| value_error(format!("trapezoid needs '{k}'")))?
+            .extract::<[f64; 2]>()
+            .map_err(|_| {
+                value_error(format!(
+                    "trapezoid '{k}' must be two numbers (Pa, one per segment)"
+                ))
+            })
+    };
+    let w = TrapezoidWave {
+        amplitude: pair("amplitude")?,
+        baseline: pair("baseline")?,
+        period: number(d, "period", "trapezoid")?,
+        rise: number(d, "rise", "trapezoid")?,
+        hold: number(d, "hold", "trapezoid")?,
+        fall: number(d, "fall", "trapezoid")?,
+        delay: number(d, "delay", "trapezoid")?,
+    };
+    w.validate().map_err(|e| value_error(e.to_string()))?;
+    Ok(w)
+}
+
+fn schedule_from_parts(
+    start: f64,
+    step: f64,
+    values: &PyReadonlyArray2<'_, f64>,
+    interpolation: &str,
+) -> PyResult<PressureSchedule> {
+    let interp = match interpolation {
+        "hold" => Interpolation::Hold,
+        "linear" => Interpolation::Linear,
+        other => {
+            return Err(value_error(format!(
+                "interpolation must be 'hold' or 'linear', not '{other}'"
+            )))
+        }
+    };
+    let v = rows(values, "pressure")?;
+    PressureSchedule::new(start, step, v, interp).map_err(|e| value_error(e.to_string()))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn config(
+    duration: f64,
+    dt: f64,
+    timing: &str,
+    control_every: usize,
+    record_every: usize,
+    valve_time_constant: f64,
+) -> PyResult<SimulationConfig> {
+    let mut cfg = SimulationConfig::new(dt, duration);
+    cfg.control = match timing {
+        "sampled" => ControlTiming::Sampled(control_every),
+        "continuous" => ControlTiming::Continuous,
+        other => {
+            return Err(value_error(format!(
+                "timing must be 'sampled' or 'continuous', not '{other}'"
+            )))
+        }
+    };
+    cfg.record_every = record_every;
+    cfg.valve_time_constant = valve_time_constant;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(value_error(format!(
+            "dt must be finite and > 0 (s), got {dt}"
+        )));
+    }
+    if !(duration.is_finite() && duration >= dt) {
+        return Err(value_error(format!(
+            "duration must be finite and >= dt (s), got {duration}"
+        )));
+    }
+    if duration / dt > 1e9 {
+        return Err(value_error("duration / dt must be at most 1e9 steps"));
+    }
+    if control_every == 0 || record_every == 0 {
+        return Err(value_error(
+            "control_every and record_every must be >= 1 (plant steps)",
+        ));
+    }
+    if !(valve_time_constant.is_finite() && valve_time_constant >= 0.0) {
+        return Err(value_error(
+            "valve_time_constant must be finite and >= 0 (s)",
+        ));
+    }
+    Ok(cfg)
+}
+
+fn initial_state(x0: Option<&Bound<'_, PyAny>>) -> PyResult<State> {
+    let Some(o) = x0 else {
+        return Ok(State::default());
+    };
+    let v: [f64; 4] = o
+        .extract()
+        .map_err(|_| value_error("x0 must be four numbers (q1, q2, qd1, qd2)"))?;
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(value_error("x0 must be finite (no NaN or inf)"));
+    }
+    Ok(State {
+        q: Vector2::new(v[0], v[1]),
+        qd: Vector2::new(v[2], v[3]),
+    })
+}
+
+fn vectors<'py>(
+    py: Python<'py>,
+    s: &[Sample],
+    f: impl Fn(&Sample) -> Vector2<f64>,
+) -> Bound<'py, numpy::PyArray2<f64>> {
+    Array2::from_shape_fn((s.len(), 2), |(i, j)| f(&s[i])[j]).into_pyarray(py)
+}
+
+fn reference_vectors<'py>(
+    py: Python<'py>,
+    s: &[Sample],
+    f: impl Fn(&ReferenceSample) -> Vector2<f64>,
+) -> Bound<'py, numpy::PyArray2<f64>> {
+    Array2::from_shape_fn((s.len(), 2), |(i, j)| {
+        s[i].reference().map_or(f64::NAN, |r| f(r)[j])
+    })
+    .into_pyarray(py)
+}
+
+/// A record as a dict of arrays (reference arrays only for closed-loop runs).
+fn record_to_dict<'py>(
+    py: Python<'py>,
+    tr: &Trajectory,
+    closed_loop: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &tr.samples;
+    let d = PyDict::new(py);
+    d.set_item(
+        "time",
+        Array1::from_iter(s.iter().map(|x| x.t)).into_pyarray(py),
+    )?;
+    d.set_item("q", vectors(py, s, |x| x.state.q))?;
+    d.set_item("qd", vectors(py, s, |x| x.state.qd))?;
+    d.set_item("pressure", vectors(py, s, |x| x.pressure))?;
+    d.set_item("command", vectors(py, s, |x| x.command.pressure))?;
+    d.set_item("unsaturated", vectors(py, s, |x| x.command.unsaturated))?;
+    d.set_item(
+        "saturated",
+        Array2::from_shape_fn((s.len(), 2), |(i, j)| s[i].command.saturated[j]).into_pyarray(py),
+    )?;
+    d.set_item("tip", vectors(py, s, |x| x.tip))?;
+    if closed_loop {
+        d.set_item("q_ref", reference_vectors(py, s, |r| r.q))?;
+        d.set_item("qd_ref", reference_vectors(py, s, |r| r.qd))?;
+        d.set_item("qdd_ref", reference_vectors(py, s, |r| r.qdd))?;
+        d.set_item("tip_ref", reference_vectors(py, s, |r| r.tip_desired))?;
+        d.set_item("tip_of_q_ref", reference_vectors(py, s, |r| r.tip))?;
+        d.set_item(
+            "condition",
+            Array1::from_iter(
+                s.iter()
+                    .map(|x| x.reference().map_or(f64::NAN, |r| r.condition)),
+            )
+            .into_pyarray(py),
+        )?;
+        d.set_item(
+            "damping",
+            Array1::from_iter(
+                s.iter()
+                    .map(|x| x.reference().map_or(f64::NAN, |r| r.damping)),
+            )
+            .into_pyarray(py),
+        )?;
+    }
+    Ok(d)
+}
+
+fn metrics_to_dict<'py>(
+    py: Python<'py>,
+    m: &crate::simulate::Metrics,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("swept_area", m.swept_area)?;
+    d.set_item("desired_area", m.desired_area)?;
+    d.set_item("area_ratio", m.area_ratio)?;
+    d.set_item("tracking_rms", m.tracking_rms)?;
+    d.set_item("tracking_max", m.tracking_max)?;
+    d.set_item("convergence_time", m.convergence_time)?;
+    d.set_item("mean_pressure", m.mean_pressure)?;
+    d.set_item("rms_pressure", m.rms_pressure)?;
+    d.set_item("peak_pressure", m.peak_pressure)?;
+    d.set_item("saturation_fraction", m.saturation_fraction)?;
+    d.set_item("full_cycle", m.full_cycle)?;
+    Ok(d)
+}
+
+/// Convergence tolerance for the metrics: 2% of the diameter of a disc of the loop's area.
+fn tolerance(area: Option<f64>) -> f64 {
+    area.map_or(0.0, |a| {
+        0.02 * 2.0 * (a.abs() / core::f64::consts::PI).sqrt()
+    })
+}
+
+fn result_dict<'py>(
+    py: Python<'py>,
+    tr: &Trajectory,
+    source: &Source,
+    period: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let closed = matches!(source, Source::Tracking(_));
+    let d = record_to_dict(py, tr, closed)?;
+    let (p, area) = source.cycle();
+    let period = period
+        .or(p)
+        .unwrap_or_else(|| tr.samples.last().map_or(0.0, |s| s.t));
+    if !tr.samples.is_empty() {
+        d.set_item(
+            "metrics",
+            metrics_to_dict(py, &tr.metrics(period, area, tolerance(area)))?,
+        )?;
+    }
+    d.set_item("period", period)?;
+    Ok(d)
+}
+
+/// A `SimulationError` (or the original Python error, e.g. `KeyboardInterrupt`) carrying the
+/// partial record as `.partial`.
+fn simulation_error(
+    py: Python<'_>,
+    e: &SimulationError,
+    source: &Source,
+    interrupt: Option<PyErr>,
+) -> PyErr {
+    let partial = record_to_dict(py, &e.partial, matches!(source, Source::Tracking(_)));
+    let err = interrupt.unwrap_or_else(|| match e.kind {
+        SimulationErrorKind::InvalidConfig { .. }
+        | SimulationErrorKind::InvalidParams(_)
+        | SimulationErrorKind::NonFiniteInitialState => value_error(e.kind.to_string()),
+        _ => PySimulationError::new_err(e.to_string()),
+    });
+    let value = err.value(py);
+    if let Ok(p) = partial {
+        let _ = value.setattr("partial", p);
+    }
+    let (kind, recommended) = match e.kind {
+        SimulationErrorKind::StepTooLarge { limit, .. } => {
+            ("step_too_large", Some(limit.recommended))
+        }
+        SimulationErrorKind::Diverged { limit, .. } => (
+            if limit.is_some_and(|l| l.has_growing_mode) {
+                "unstable"
+            } else {
+                "diverged"
+            },
+            limit.map(|l| l.recommended),
+        ),
+        SimulationErrorKind::Cancelled { .. } => ("cancelled", None),
+        SimulationErrorKind::Control { .. } => ("controller", None),
+        SimulationErrorKind::Model(_) => ("model", None),
+        _ => ("invalid", None),
+    };
+    let _ = value.setattr("kind", kind);
+    let _ = value.setattr("recommended_dt", recommended);
+    err
+}
+
+#[allow(clippy::too_many_arguments)]
+fn source_from_args(
+    controller: Option<PyRef<'_, PyController>>,
+    trapezoid: Option<&Bound<'_, PyDict>>,
+    schedule: Option<(f64, f64, PyReadonlyArray2<'_, f64>, String)>,
+) -> PyResult<Source> {
+    match (controller, trapezoid, schedule) {
+        (Some(c), None, None) => Ok(Source::Tracking(c.inner)),
+        (None, Some(w), None) => Ok(Source::Wave(wave_from_dict(w)?)),
+        (None, None, Some((start, step, values, interp))) => Ok(Source::Schedule(
+            schedule_from_parts(start, step, &values, &interp)?,
+        )),
+        (None, None, None) => Err(value_error(
+            "give one pressure source: controller, trapezoid or schedule",
+        )),
+        _ => Err(value_error(
+            "give only one pressure source: controller, trapezoid or schedule",
+        )),
+    }
+}
+
+/// Runs the built-in plant with one pressure source; returns a dict of arrays plus `metrics`.
+#[pyfunction]
+#[pyo3(signature = (plant, duration, dt, *, controller = None, trapezoid = None, schedule = None, timing = "sampled",
+                    control_every = 1, record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, progress = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn simulate<'py>(
+    py: Python<'py>,
+    plant: &Bound<'py, PyDict>,
+    duration: f64,
+    dt: f64,
+    controller: Option<PyRef<'py, PyController>>,
+    trapezoid: Option<&Bound<'py, PyDict>>,
+    schedule: Option<(f64, f64, PyReadonlyArray2<'py, f64>, String)>,
+    timing: &str,
+    control_every: usize,
+    record_every: usize,
+    valve_time_constant: f64,
+    x0: Option<&Bound<'py, PyAny>>,
+    period: Option<f64>,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let plant = params_from_dict(plant)?;
+    let source = source_from_args(controller, trapezoid, schedule)?;
+    let cfg = config(
+        duration,
+        dt,
+        timing,
+        control_every,
+        record_every,
+        valve_time_constant,
+    )?;
+    let x0 = initial_state(x0)?;
+    let mut interrupt: Option<PyErr> = None;
+    let outcome = py.detach(|| {
+        simulate_observed(&plant, &source, x0, &cfg, |fraction| {
+            Python::attach(|py| {
+                if let Some(cb) = &progress {
+                    if let Err(e) = cb.call1(py, (fraction,)) {
+                        interrupt = Some(e);
+                        return false;
+                    }
+                }
+                match py.check_signals() {
+                    Ok(()) => true,
+                    Err(e) => {
+                        interrupt = Some(e);
+                        false
+                    }
+                }
+            })
+        })
+    });
+    match outcome {
+        Ok(tr) => result_dict(py, &tr, &source, period),
+        Err(e) => Err(simulation_error(py, &e, &source, interrupt)),
+    }
+}
+
+/// Runs many plants in parallel (rayon, GIL released). Each entry of the returned list is a
+/// result dict, or `{"error": message, "kind": ..., "partial": record}` for a failed run.
+#[pyfunction]
+#[pyo3(signature = (plants, duration, dt, *, controllers = None, trapezoid = None, timing = "sampled", control_every = 1,
+                    record_every = 1, valve_time_constant = 0.0, x0 = None, period = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn simulate_batch<'py>(
+    py: Python<'py>,
+    plants: Vec<Bound<'py, PyDict>>,
+    duration: f64,
+    dt: f64,
+    controllers: Option<Vec<PyRef<'py, PyController>>>,
+    trapezoid: Option<&Bound<'py, PyDict>>,
+    timing: &str,
+    control_every: usize,
+    record_every: usize,
+    valve_time_constant: f64,
+    x0: Option<&Bound<'py, PyAny>>,
+    period: Option<f64>,
+) -> PyResult<Bound<'py, PyList>> {
+    let plants: Vec<CiliumParams> = plants
+        .iter()
+        .enumerate()
+        .map(|(i, d)| params_from_dict(d).map_err(|e| value_error(format!("plants[{i}]: {e}"))))
+        .collect::<PyResult<_>>()?;
+    let sources: Vec<Source> = match (controllers, trapezoid) {
+        (Some(cs), None) => {
+            if cs.len() != plants.len() {
+                return Err(value_error(format!(
+                    "controllers must be one per plant: {} controllers for {} plants",
+                    cs.len(),
+                    plants.len()
+                )));
+            }
+            cs.iter().map(|c| Source::Tracking(c.inner)).collect()
+        }
+        (None, Some(w)) => vec![Source::Wave(wave_from_dict(w)?); plants.len()],
+        _ => {
+            return Err(value_error(
+                "give exactly one of controllers (a list) or trapezoid",
+            ))
+        }
+    };
+    let cfg = config(
+        duration,
+        dt,
+        timing,
+        control_every,
+        record_every,
+        valve_time_constant,
+    )?;
+    let x0 = initial_state(x0)?;
+    let jobs: Vec<(CiliumParams, Source, State)> = plants
+        .into_iter()
+        .zip(sources)
+        .map(|(p, s)| (p, s, x0))
+        .collect();
+    let results = py.detach(|| crate::simulate::simulate_batch(&jobs, &cfg));
+    let out = PyList::empty(py);
+    for ((_, source, _), r) in jobs.iter().zip(results) {
+        match r {
+            Ok(tr) => out.append(result_dict(py, &tr, source, period)?)?,
+            Err(e) => {
+                let d = PyDict::new(py);
+                let err = simulation_error(py, &e, source, None);
+                d.set_item("error", e.to_string())?;
+                d.set_item("kind", err.value(py).getattr("kind")?)?;
+                d.set_item(
+                    "partial",
+                    record_to_dict(py, &e.partial, matches!(source, Source::Tracking(_)))?,
+                )?;
+                out.append(d)?;
+            }
+        }
+    }
+    Ok(out)
+}
+
+fn state_from_python(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<State> {
+    let (q, qd): (Bound<'_, PyAny>, Bound<'_, PyAny>) = obj
+        .extract()
+        .map_err(|_| value_error(format!("{what} must return a pair (q, qd)")))?;
+    Ok(State {
+        q: pair_arg(&q, &format!("q returned by {what}"))?,
+        qd: pair_arg(&qd, &format!("qd returned by {what}"))?,
+    })
+}
+
+/// Closes the loop on an external plant: any object with `reset() -> (q, qd)` and
+/// `step(pressure, dt) -> (q, qd)`. The controller runs in Rust; the plant is called back every
+/// `control_period` seconds.
+#[pyfunction]
+#[pyo3(signature = (plant, controller, duration, control_period, *, record_every = 1))]
+pub fn simulate_external<'py>(
+    py: Python<'py>,
+    plant: &Bound<'py, PyAny>,
+    mut controller: PyRefMut<'py, PyController>,
+    duration: f64,
+    control_period: f64,
+    record_every: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    if !(control_period.is_finite() && control_period > 0.0) {
+        return Err(value_error(format!(
+            "control_period must be finite and > 0 (s), got {control_period}"
+        )));
+    }
+    if !(duration.is_finite() && duration >= control_period) {
+        return Err(value_error(format!(
+            "duration must be finite and >= control_period (s), got {duration}"
+        )));
+    }
+    if record_every == 0 {
+        return Err(value_error("record_every must be >= 1"));
+    }
+    for method in ["reset", "step"] {
+        if !plant.hasattr(method)? {
+            return Err(value_error(format!("plant must have a {method}() method")));
+        }
+    }
+    let mut x = state_from_python(&plant.call_method0("reset")?, "plant.reset()")?;
+    let inner = controller.inner;
+    let source = Source::Tracking(inner);
+    let n = (duration / control_period).round() as usize;
+    let mut record = Trajectory {
+        samples: Vec::with_capacity(n / record_every + 2),
+    };
+    let mut state = inner
+        .start(0.0, &x.q, &x.qd)
+        .map_err(|e| value_error(e.to_string()))?;
+    for k in 0..=n {
+        let t = k as f64 * control_period;
+        let out = match inner.update(&mut state, t, &x.q, &x.qd) {
+            Ok(o) => o,
+            Err(error) => {
+                let e = SimulationError {
+                    kind: SimulationErrorKind::Control { time: t, error },
+                    partial: record,
+                };
+                return Err(simulation_error(py, &e, &source, None));
+            }
+        };
+        if k % record_every == 0 || k == n {
+            record.samples.push(Sample {
+                t,
+                state: x,
+                pressure: out.pressure,
+                command: out,
+                tip: tip(&inner.model.length, &x.q).position,
+            });
+        }
+        if k == n {
+            break;
+        }
+        let p = numpy::PyArray1::from_slice(py, &[out.pressure[0], out.pressure[1]]);
+        let next = plant
+            .call_method1("step", (p, control_period))
+            .and_then(|r| state_from_python(&r, "plant.step()"));
+        match next {
+            Ok(nx) => x = nx,
+            Err(err) => {
+                let e = SimulationError {
+                    kind: SimulationErrorKind::Cancelled { time: t },
+                    partial: record,
+                };
+                return Err(simulation_error(py, &e, &source, Some(err)));
+            }
+        }
+    }
+    controller.set_state(state);
+    result_dict(py, &record, &source, None)
+}
+
+/// Metrics of recorded arrays (`time (T,)`, `tip (T, 2)`, `pressure (T, 2)`, `saturated (T, 2)`,
+/// optional `tip_ref (T, 2)`), over the last `period`.
+#[pyfunction]
+#[pyo3(signature = (time, tip, pressure, saturated, period, *, tip_ref = None, desired_area = None, tolerance = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn metrics<'py>(
+    py: Python<'py>,
+    time: PyReadonlyArray1<'py, f64>,
+    tip: PyReadonlyArray2<'py, f64>,
+    pressure: PyReadonlyArray2<'py, f64>,
+    saturated: PyReadonlyArray2<'py, bool>,
+    period: f64,
+    tip_ref: Option<PyReadonlyArray2<'py, f64>>,
+    desired_area: Option<f64>,
+    tolerance: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let t: Vec<f64> = time.as_array().to_vec();
+    if t.windows(2).any(|w| w[1].is_nan() || w[1] <= w[0]) || t.iter().any(|v| !v.is_finite()) {
+        return Err(value_error("time must be finite and strictly increasing"));
+    }
+    if !(period.is_finite() && period > 0.0) {
+        return Err(value_error("period must be finite and > 0 (s)"));
+    }
+    let n = t.len();
+    let tips = super::convert::rows_like(&tip, "tip", n, "time")?;
+    let pr = super::convert::rows_like(&pressure, "pressure", n, "time")?;
+    let sat = saturated.as_array();
+    if sat.shape() != [n, 2] {
+        return Err(value_error(format!("saturated must have shape ({n}, 2)")));
+    }
+    let refs = tip_ref
+        .map(|r| super::convert::rows_like(&r, "tip_ref", n, "time"))
+        .transpose()?;
+    let samples = (0..n)
+        .map(|i| {
+            let reference = refs.as_ref().map(|r| ReferenceSample {
+                q: Vector2::zeros(),
+                qd: Vector2::zeros(),
+                qdd: Vector2::zeros(),
+                tip_desired: r[i],
+                tip: r[i],
+                condition: 1.0,
+                damping: 0.0,
+            });
+            let command = ControlOutput {
+                pressure: pr[i],
+                unsaturated: pr[i],
+                saturated: [sat[[i, 0]], sat[[i, 1]]],
+                reference,
+            };
+            Sample {
+                t: t[i],
+                state: State::default(),
+                pressure: pr[i],
+                command,
+                tip: tips[i],
+            }
+        })
+        .collect();
+    let tr = Trajectory { samples };
+    let tol = tolerance.unwrap_or_else(|| self::tolerance(desired_area));
+    metrics_to_dict(py, &tr.metrics(period, desired_area, tol))
+}
+
+/// The trapezoid's pressures at times `t`, `(T, 2)` (Pa).
+#[pyfunction]
+pub fn trapezoid_sample<'py>(
+    py: Python<'py>,
+    trapezoid: &Bound<'py, PyDict>,
+    t: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let w = wave_from_dict(trapezoid)?;
+    let t = super::convert::finite_vector(&t, "t")?;
+    Ok(Array2::from_shape_fn((t.len(), 2), |(i, j)| w.sample(t[i])[j]).into_pyarray(py))
+}
