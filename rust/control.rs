@@ -86,6 +86,12 @@ pub trait Controller {
         q: &Vector2<f64>,
         qd: &Vector2<f64>,
     ) -> Result<ControlOutput, ControlError>;
+
+    /// The desired tip position at time `t`, for controllers that track a path (what tracking
+    /// errors are measured against between updates, where the last reference is stale).
+    fn desired_tip(&self, _t: f64) -> Option<Vector2<f64>> {
+        None
+    }
 }
 
 /// Clamps to `[P_min, P_max]` per segment and says which were clamped.
@@ -291,6 +297,10 @@ fn finite2(v: &Vector2<f64>) -> bool {
 
 impl<P: TipPath> Controller for TrackingController<P> {
     type State = TrackingState;
+
+    fn desired_tip(&self, t: f64) -> Option<Vector2<f64>> {
+        Some(self.path.sample(t).position)
+    }
 
     /// The reference starts at the measured configuration, `q̄(t0) = q0`, and converges to the
     /// path at the CLIK rate `κ`.

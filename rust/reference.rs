@@ -43,17 +43,14 @@ impl Default for ClikConfig {
     }
 }
 
-/// The reference generator's memory: `q̄` and the rates last computed for it.
+/// The reference generator's memory: `q̄` at time `t` and everything last computed for it
+/// (its rates are what the next Taylor step integrates with).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClikState {
-    /// Time of `q` (s).
+    /// Time of the sample (s).
     pub t: f64,
-    /// `q̄` at `t`.
-    pub q: Vector2<f64>,
-    /// `q̄'` at `t`.
-    pub qd: Vector2<f64>,
-    /// `q̄''` at `t`.
-    pub qdd: Vector2<f64>,
+    /// `q̄`, `q̄'`, `q̄''` and the rest at `t`.
+    pub sample: ReferenceSample,
 }
 
 /// Everything the reference generator knows at one time.
@@ -231,21 +228,14 @@ pub fn clik_start<P: TipPath + ?Sized>(
     q0: &Vector2<f64>,
 ) -> (ClikState, ReferenceSample) {
     let r = clik_rates(length, cfg, path, t0, q0);
-    (
-        ClikState {
-            t: t0,
-            q: *q0,
-            qd: r.qd,
-            qdd: r.qdd,
-        },
-        r,
-    )
+    (ClikState { t: t0, sample: r }, r)
 }
 
 /// Advances `q̄` to time `t` and returns the reference there.
 ///
 /// Integration is the second-order Taylor step `q̄ ← q̄ + h q̄' + h²/2 q̄''` with the rates already
-/// computed at the previous call, so a call costs one evaluation of the rates; intervals longer
+/// computed at the previous call, so a call costs one evaluation of the rates (none when `t` is
+/// the state's own time: the reference does not depend on the measurement); intervals longer
 /// than `max_step` are split. The CLIK feedback `κ(x̄ − h(q̄))` corrects the integration error.
 #[inline]
 pub fn clik_advance<P: TipPath + ?Sized>(
@@ -259,6 +249,9 @@ pub fn clik_advance<P: TipPath + ?Sized>(
     if span.is_nan() || span < 0.0 {
         return Err(ReferenceError::TimeWentBackwards);
     }
+    if span == 0.0 {
+        return Ok(state.sample);
+    }
     let steps_f = libm::ceil(span / cfg.max_step);
     if steps_f.is_nan() || steps_f > cfg.max_substeps as f64 {
         return Err(ReferenceError::StepTooLong);
@@ -268,19 +261,15 @@ pub fn clik_advance<P: TipPath + ?Sized>(
     let t_start = state.t;
     let mut sample = None;
     for n in 0..steps {
-        let q_next = state.q + state.qd * h + state.qdd * (0.5 * h * h);
+        let last = &state.sample;
+        let q_next = last.q + last.qd * h + last.qdd * (0.5 * h * h);
         let t_next = if n + 1 == steps {
             t
         } else {
             t_start + h * (n + 1) as f64
         };
         let r = clik_rates(length, cfg, path, t_next, &q_next);
-        *state = ClikState {
-            t: t_next,
-            q: q_next,
-            qd: r.qd,
-            qdd: r.qdd,
-        };
+        *state = ClikState { t: t_next, sample: r };
         sample = Some(r);
     }
     match sample {

@@ -116,6 +116,8 @@ pub struct Sample {
     pub command: ControlOutput,
     /// Tip position (m).
     pub tip: Vector2<f64>,
+    /// Desired tip position at this instant, for path-tracking controllers (m).
+    pub tip_desired: Option<Vector2<f64>>,
 }
 
 impl Sample {
@@ -381,6 +383,7 @@ pub fn simulate_observed<C: Controller>(
             },
             command,
             tip: tip(&plant.length, &ext.x.q).position,
+            tip_desired: controller.desired_tip(t),
         });
     };
     push(&mut record, 0.0, &ext, command);
@@ -395,12 +398,20 @@ pub fn simulate_observed<C: Controller>(
         let t_prev = (k - 1) as f64 * cfg.dt;
         let committed = command.pressure;
         let mut stage = 0;
+        // Continuous control: the stages run the law on a working copy of the controller's
+        // memory that moves forward with the stage times (t + h/2 twice, then t + h), so the
+        // reference is computed twice per step, not at every stage; the copy becomes the
+        // memory once the step succeeds.
+        let mut working = state.clone();
+        let t_next = k as f64 * cfg.dt;
         let stepped = rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
+            // The last stage is at the step's end: use the same time as the commit below, so
+            // that rounding in t_prev + dt can never make time run backwards.
+            let ts = if stage == 3 { t_next } else { ts };
             let cmd = match cfg.control {
                 ControlTiming::Continuous if stage > 0 => {
-                    let mut copy = state.clone();
                     controller
-                        .update(&mut copy, ts, &e.x.q, &e.x.qd)
+                        .update(&mut working, ts, &e.x.q, &e.x.qd)
                         .map_err(|err| StepError::Control(ts, err))?
                         .pressure
                 }
@@ -432,7 +443,10 @@ pub fn simulate_observed<C: Controller>(
             }
         };
         ext = next;
-        let t = k as f64 * cfg.dt;
+        if cfg.control == ControlTiming::Continuous {
+            state = working;
+        }
+        let t = t_next;
         let due = match cfg.control {
             ControlTiming::Sampled(every) => k % every == 0,
             ControlTiming::Continuous => true,
@@ -481,7 +495,7 @@ pub struct Metrics {
     pub desired_area: Option<f64>,
     /// `swept_area / desired_area`.
     pub area_ratio: Option<f64>,
-    /// RMS tip tracking error `|x̄ − x|` over the last cycle (m), closed loop only.
+    /// RMS tip tracking error `|x̄(t) − x(t)|` over the last cycle (m), closed loop only.
     pub tracking_rms: Option<f64>,
     /// Maximum tip tracking error over the last cycle (m), closed loop only.
     pub tracking_max: Option<f64>,
@@ -518,15 +532,14 @@ impl Trajectory {
         let errors: Vec<f64> = self
             .samples
             .iter()
-            .filter_map(|s| s.reference().map(|r| (r.tip_desired - s.tip).norm()))
+            .filter_map(|s| s.tip_desired.map(|x| (x - s.tip).norm()))
             .collect();
         let closed = errors.len() == self.samples.len() && !errors.is_empty();
-        let cycle_errors = || {
+        let stats = error_stats(
             cycle
                 .iter()
-                .filter_map(|s| s.reference().map(|r| (r.tip_desired - s.tip).norm()))
-        };
-        let stats = error_stats(cycle_errors());
+                .filter_map(|s| s.tip_desired.map(|x| (x - s.tip).norm())),
+        );
         let mut mean = [0.0; 2];
         let mut square = [0.0; 2];
         let mut peak = [f64::NEG_INFINITY; 2];

@@ -67,6 +67,13 @@ impl Controller for Source {
             (Self::Tracking(_), SourceState::Open) => Err(ControlError::NonFiniteMeasurement),
         }
     }
+
+    fn desired_tip(&self, t: f64) -> Option<Vector2<f64>> {
+        match self {
+            Self::Tracking(c) => c.desired_tip(t),
+            _ => None,
+        }
+    }
 }
 
 impl Source {
@@ -238,7 +245,13 @@ fn record_to_dict<'py>(
         d.set_item("q_ref", reference_vectors(py, s, |r| r.q))?;
         d.set_item("qd_ref", reference_vectors(py, s, |r| r.qd))?;
         d.set_item("qdd_ref", reference_vectors(py, s, |r| r.qdd))?;
-        d.set_item("tip_ref", reference_vectors(py, s, |r| r.tip_desired))?;
+        d.set_item(
+            "tip_ref",
+            Array2::from_shape_fn((s.len(), 2), |(i, j)| {
+                s[i].tip_desired.map_or(f64::NAN, |x| x[j])
+            })
+            .into_pyarray(py),
+        )?;
         d.set_item("tip_of_q_ref", reference_vectors(py, s, |r| r.tip))?;
         d.set_item(
             "condition",
@@ -576,6 +589,7 @@ pub fn simulate_external<'py>(
                 pressure: out.pressure,
                 command: out,
                 tip: tip(&inner.model.length, &x.q).position,
+                tip_desired: inner.desired_tip(t),
             });
         }
         if k == n {
@@ -635,20 +649,11 @@ pub fn metrics<'py>(
         .transpose()?;
     let samples = (0..n)
         .map(|i| {
-            let reference = refs.as_ref().map(|r| ReferenceSample {
-                q: Vector2::zeros(),
-                qd: Vector2::zeros(),
-                qdd: Vector2::zeros(),
-                tip_desired: r[i],
-                tip: r[i],
-                condition: 1.0,
-                damping: 0.0,
-            });
             let command = ControlOutput {
                 pressure: pr[i],
                 unsaturated: pr[i],
                 saturated: [sat[[i, 0]], sat[[i, 1]]],
-                reference,
+                reference: None,
             };
             Sample {
                 t: t[i],
@@ -656,6 +661,7 @@ pub fn metrics<'py>(
                 pressure: pr[i],
                 command,
                 tip: tips[i],
+                tip_desired: refs.as_ref().map(|r| r[i]),
             }
         })
         .collect();

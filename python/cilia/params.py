@@ -1,0 +1,239 @@
+"""The cilium's parameters: an immutable, validated object, loadable from and savable to TOML.
+
+Field names, units and ranges are those of the Rust core's ``CiliumParams`` (SI units; the
+generalized coordinates are curvatures in 1/m, DESIGN.md §2). Validation is done by the core,
+so Python and Rust can never disagree on what is valid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from cilia import _cilia
+from cilia._io import atomic_write_bytes
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised only on Python < 3.11
+    import tomli as tomllib
+
+Pair = tuple[float, float]
+
+_PAIR_FIELDS = (
+    "length",
+    "mass",
+    "added_mass",
+    "inertia",
+    "stiffness",
+    "area",
+    "pressure_min",
+    "pressure_max",
+    "gravity",
+)
+_SCALAR_FIELDS = ("drag_coefficient", "body_density", "fluid_density")
+
+
+def _pair(name: str, value: Any) -> Pair:
+    try:
+        items = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be two numbers (one per segment), got {value!r}") from None
+    if len(items) != 2:
+        raise ValueError(f"{name} must be two numbers (one per segment), got {len(items)}")
+    if not all(math.isfinite(v) for v in items):
+        raise ValueError(f"{name} must be finite (no NaN or inf), got {items}")
+    return (items[0], items[1])
+
+
+def _scalar(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v}")
+    return v
+
+
+def _damping(value: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    try:
+        rows = [tuple(float(v) for v in row) for row in value]
+    except (TypeError, ValueError):
+        raise ValueError("damping must be two rows [d0, d2, d4] (one per segment)") from None
+    if len(rows) != 2 or any(len(r) != 3 for r in rows):
+        raise ValueError("damping must be two rows [d0, d2, d4] (one per segment)")
+    if not all(math.isfinite(v) for r in rows for v in r):
+        raise ValueError("damping must be finite (no NaN or inf)")
+    return (rows[0], rows[1])  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class CiliumParams:
+    """Parameters of a two-segment PCC cilium (eq. (1) of the paper). Segment 1 is the base.
+
+    Parameters
+    ----------
+    length : (float, float)
+        Segment lengths ``L_i`` (m), > 0.
+    mass, added_mass : (float, float)
+        Body mass (kg, > 0) and fluid added mass (kg, >= 0) lumped at each arc's centre of mass.
+    inertia : (float, float)
+        Rotational inertia about each arc's centre of mass (kg m^2), >= 0.
+    stiffness : (float, float)
+        Bending stiffness ``k_i`` (N m^3), > 0.
+    area : (float, float)
+        Area factors ``a_i`` (m^4): generalized force per unit pressure, > 0.
+    damping : ((d0, d2, d4), (d0, d2, d4))
+        The paper's diagonal damping ``d_i(q) = d0 + d2 q^2 + d4 q^4`` (eq. 2), > 0 over the
+        operating range ``|q| <= 1.5 a P_max / k``.
+    damping_model : {'diagonal', 'full_drag'}
+        ``'diagonal'`` uses ``damping``; ``'full_drag'`` the coupled ``d ∫ J_sᵀ J_s ds``.
+    drag_coefficient : float
+        Resistive-force drag per unit length ``d`` (N s/m^2), >= 0.
+    pressure_min, pressure_max : (float, float)
+        Valve limits (Pa, gauge); ``pressure_max > pressure_min``.
+    gravity : (float, float)
+        Gravitational acceleration in the base frame (m/s^2); zero disables it.
+    body_density, fluid_density : float
+        Densities (kg/m^3) for buoyancy.
+    name : str
+        A label for reports.
+    """
+
+    length: Pair
+    mass: Pair
+    added_mass: Pair
+    inertia: Pair
+    stiffness: Pair
+    area: Pair
+    damping: tuple[tuple[float, float, float], tuple[float, float, float]]
+    drag_coefficient: float
+    pressure_min: Pair
+    pressure_max: Pair
+    gravity: Pair = (0.0, 0.0)
+    body_density: float = 1030.0
+    fluid_density: float = 1261.0
+    damping_model: str = "diagonal"
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        for f in _PAIR_FIELDS:
+            object.__setattr__(self, f, _pair(f, getattr(self, f)))
+        for f in _SCALAR_FIELDS:
+            object.__setattr__(self, f, _scalar(f, getattr(self, f)))
+        object.__setattr__(self, "damping", _damping(self.damping))
+        if self.damping_model not in ("diagonal", "full_drag"):
+            raise ValueError(
+                f"damping_model must be 'diagonal' or 'full_drag', not {self.damping_model!r}"
+            )
+        object.__setattr__(self, "name", str(self.name))
+        _cilia.validate_params(self.to_dict())
+
+    @classmethod
+    def default(cls, **overrides: Any) -> CiliumParams:
+        """The shipped default cilium (``cilia/data/default_cilium.toml``), with overrides.
+
+        The default is an assumption (the paper does not give its cilium's dimensions); the
+        TOML file states how each number was chosen (DESIGN.md §9).
+        """
+        text = resources.files("cilia").joinpath("data/default_cilium.toml").read_text("utf-8")
+        base = cls.from_dict(tomllib.loads(text))
+        return base.replace(**overrides) if overrides else base
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> CiliumParams:
+        """Builds parameters from a mapping; unknown keys raise ``ValueError`` naming them."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown cilium parameter(s) {', '.join(map(repr, unknown))}; "
+                f"known: {', '.join(sorted(known))}"
+            )
+        missing = sorted(
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.name not in data and f.default is dataclasses.MISSING
+        )
+        if missing:
+            raise ValueError(f"missing cilium parameter(s) {', '.join(map(repr, missing))}")
+        return cls(**dict(data))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The parameters as plain Python values (what the core and the TOML file hold)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["damping"] = [list(r) for r in self.damping]
+        for f in _PAIR_FIELDS:
+            d[f] = list(d[f])
+        return d
+
+    def replace(self, **overrides: Any) -> CiliumParams:
+        """A copy with some fields replaced (validated like any other)."""
+        known = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown cilium parameter(s) {', '.join(map(repr, unknown))}")
+        return dataclasses.replace(self, **overrides)
+
+    def scaled(self, **factors: float | tuple[float, float]) -> CiliumParams:
+        """A copy with per-segment fields multiplied by factors, e.g.
+        ``p.scaled(stiffness=(1.2, 0.9), damping=1.3)`` (for parameter-error studies)."""
+        out: dict[str, Any] = {}
+        for name, factor in factors.items():
+            f = (float(factor), float(factor)) if isinstance(factor, (int, float)) else factor
+            f = _pair(f"factor for {name}", f)
+            if name == "damping":
+                out[name] = tuple(tuple(v * f[i] for v in self.damping[i]) for i in range(2))
+            elif name in _PAIR_FIELDS:
+                value = getattr(self, name)
+                out[name] = (value[0] * f[0], value[1] * f[1])
+            elif name in _SCALAR_FIELDS:
+                out[name] = getattr(self, name) * f[0]
+            else:
+                raise ValueError(f"cannot scale cilium parameter {name!r}")
+        return self.replace(**out)
+
+    @classmethod
+    def load(cls, path: str | Path) -> CiliumParams:
+        """Reads parameters from a TOML file."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text("utf-8"))
+        except FileNotFoundError:
+            raise ValueError(f"parameter file {p} does not exist") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"parameter file {p} is not valid TOML: {e}") from None
+        return cls.from_dict(data)
+
+    def save(self, path: str | Path) -> Path:
+        """Writes the parameters as TOML (atomically: a reader never sees a partial file)."""
+        p = Path(path)
+        header = (
+            "# cilia cilium parameters (SI units; curvatures in 1/m).\n"
+            "# damping rows are [d0, d2, d4] of d_i(q) = d0 + d2 q^2 + d4 q^4.\n"
+        )
+        body = tomli_w.dumps(self.to_dict())
+        atomic_write_bytes(p, (header + body).encode("utf-8"))
+        return p
+
+    @property
+    def total_length(self) -> float:
+        """``L1 + L2`` (m)."""
+        return self.length[0] + self.length[1]
+
+    def static_curvature(self, pressure: tuple[float, float]) -> tuple[float, float]:
+        """Quasi-static curvature ``a_i P_i / k_i`` (1/m) reached at a pressure (Pa)."""
+        p = _pair("pressure", pressure)
+        return (
+            self.area[0] * p[0] / self.stiffness[0],
+            self.area[1] * p[1] / self.stiffness[1],
+        )

@@ -1,0 +1,611 @@
+"""Simulation from Python: open loop, closed loop, batches and external plants.
+
+Every loop runs in Rust with the GIL released; Python only converts arguments and wraps the
+record in a :class:`SimulationResult`. Two controller timings (DESIGN.md §6):
+
+* ``timing="sampled"`` — the controller runs every ``control_period`` seconds and its
+  pressure is held in between, as a valve controller runs it;
+* ``timing="continuous"`` — the law is evaluated at every RK4 stage (continuous-time control,
+  what an ODE-solver simulation such as the paper's does).
+
+The paper's computed-torque law only works in the second: with mg-scale masses in glycerol the
+plant's velocity relaxes within ``M/D ≈ 25 µs``, so a held pressure realizes a fraction of the
+commanded acceleration. The ``'robust'`` law (feed-forward on the reference + PI) works sampled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cilia import _cilia
+from cilia._cilia import SimulationError, TipLoop
+from cilia._io import atomic_open
+from cilia.params import CiliumParams
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "Controller",
+    "Metrics",
+    "SimulationError",
+    "SimulationResult",
+    "TipLoop",
+    "Trapezoid",
+    "simulate",
+    "simulate_batch",
+    "simulate_external",
+]
+
+
+@dataclass(frozen=True)
+class Trapezoid:
+    """The paper's open-loop input: a periodic trapezoidal pressure per segment.
+
+    ``rise``, ``hold`` and ``fall`` are fractions of the period; the rest of the period is at
+    ``baseline``. The paper gives 120 kPa (base) / 140 kPa (tip) and an 8-s period; the ramp
+    fractions (10% / 40% / 10%) are an assumption.
+    """
+
+    amplitude: tuple[float, float] = (120e3, 140e3)
+    period: float = 8.0
+    rise: float = 0.1
+    hold: float = 0.4
+    fall: float = 0.1
+    baseline: tuple[float, float] = (0.0, 0.0)
+    delay: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("amplitude", "baseline"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 2:
+                raise ValueError(f"{name} must be two pressures (Pa), one per segment")
+            object.__setattr__(self, name, v)
+        # Validated by the core (names the field).
+        _cilia.trapezoid_sample(self.to_dict(), np.zeros(1))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values for the core."""
+        d = dataclasses.asdict(self)
+        d["amplitude"] = list(self.amplitude)
+        d["baseline"] = list(self.baseline)
+        return d
+
+    def __call__(self, t: ArrayLike) -> Array:
+        """Pressures (Pa) at times ``t``: ``(2,)`` for a scalar, ``(T, 2)`` for an array."""
+        arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        out = _cilia.trapezoid_sample(self.to_dict(), np.ascontiguousarray(arr.ravel()))
+        return out[0] if np.ndim(t) == 0 else out
+
+    def switch_times(self, duration: float) -> Array:
+        """Times in ``[0, duration)`` at which the valves switch (start of rise, hold, fall and
+        rest), sorted; a zero-length phase gives one time, not two."""
+        offsets = np.unique(
+            np.array([0.0, self.rise, self.rise + self.hold, self.rise + self.hold + self.fall])
+            * self.period
+        )
+        offsets = offsets[offsets < self.period]
+        k = np.arange(math.floor(-self.delay / self.period), math.ceil(duration / self.period) + 1)
+        times = (self.delay + k[:, None] * self.period + offsets[None, :]).ravel()
+        return np.sort(times[(times >= 0.0) & (times < duration)])
+
+
+class Controller:
+    """The two-stage tracking controller (eq. 4 + eq. 5, corrected), with its memory.
+
+    Parameters
+    ----------
+    model : CiliumParams
+        The controller's model of the cilium (identified parameters, in practice); it may
+        differ from the plant it drives.
+    path : TipLoop
+        Desired tip loop (``TipLoop.design(...)``, ``TipLoop.cartesian(...)``, ...).
+    law : {'paper', 'robust'}
+        ``'paper'``: computed torque (eq. 5), gains ``kp = kd = 100`` unless given.
+        ``'robust'``: model inverse dynamics along the reference plus per-segment PID in
+        pressure units, gains ``kp = loop_gain·k/a``, ``ki = kp·integral_rate``,
+        ``kd = kp·derivative_time`` unless ``kp``/``ki``/``kd`` are given.
+    kappa : float
+        CLIK convergence rate (1/s); the paper uses 10.
+
+    Notes
+    -----
+    ``step(t, q, qd)`` performs one update and returns the saturated pressures (Pa) as a
+    ``(2,)`` array; ``step_values(t, q1, q2, qd1, qd2)`` returns a tuple with less overhead.
+    The first call after construction or :meth:`reset` starts the reference at ``q``.
+    """
+
+    def __init__(
+        self,
+        model: CiliumParams,
+        path: TipLoop,
+        law: str = "paper",
+        *,
+        kp: float | Sequence[float] | None = None,
+        ki: float | Sequence[float] | None = None,
+        kd: float | Sequence[float] | None = None,
+        loop_gain: float = 10.0,
+        integral_rate: float = 20.0,
+        derivative_time: float = 0.0,
+        kappa: float = 10.0,
+        singular_threshold: float = 0.02,
+    ) -> None:
+        if not isinstance(model, CiliumParams):
+            raise ValueError("model must be a cilia.CiliumParams")
+        if not isinstance(path, TipLoop):
+            raise ValueError("path must be a cilia.TipLoop")
+        self.params = model
+        self._inner = _cilia.Controller(
+            model.to_dict(),
+            path,
+            law,
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            loop_gain=loop_gain,
+            integral_rate=integral_rate,
+            derivative_time=derivative_time,
+            kappa=kappa,
+            singular_threshold=singular_threshold,
+        )
+        # Bound methods of the Rust object: no Python frame per call on the hot path.
+        self.step = self._inner.step
+        self.step_values = self._inner.step_values
+
+    def reset(
+        self, t: float = 0.0, q: ArrayLike | None = None, qd: ArrayLike | None = None
+    ) -> None:
+        """Restarts the reference at ``q`` (default: straight) at time ``t``."""
+        self._inner.reset(t, q, qd)
+
+    @property
+    def path(self) -> TipLoop:
+        """The desired loop."""
+        return self._inner.path
+
+    @property
+    def law(self) -> str:
+        """``'paper'`` or ``'robust'``."""
+        return self._inner.law
+
+    @property
+    def gains(self) -> dict[str, Any]:
+        """The gains in use."""
+        return self._inner.gains
+
+    @property
+    def last(self) -> dict[str, Any] | None:
+        """Details of the last update (reference, unsaturated pressure, condition number...)."""
+        return self._inner.last
+
+    def __repr__(self) -> str:
+        return repr(self._inner)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Measures of one run over its last full cycle (the paper's Figs. 5–6).
+
+    Attributes
+    ----------
+    swept_area : float
+        Signed area swept by the tip over the last cycle (m^2), positive counter-clockwise.
+    desired_area, area_ratio : float or None
+        The desired loop's signed area and ``swept_area / desired_area`` (closed loop).
+    tracking_rms, tracking_max : float or None
+        Tip tracking error ``|x̄ − x|`` over the last cycle (m).
+    convergence_time : float or None
+        Time after which the tip error stays below 2% of the loop's size (s).
+    mean_pressure, rms_pressure, peak_pressure : (float, float)
+        Applied pressure statistics over the last cycle (Pa).
+    saturation_fraction : (float, float)
+        Fraction of the run's samples with each valve saturated.
+    full_cycle : bool
+        Whether the record covered a full cycle.
+    """
+
+    swept_area: float
+    desired_area: float | None
+    area_ratio: float | None
+    tracking_rms: float | None
+    tracking_max: float | None
+    convergence_time: float | None
+    mean_pressure: tuple[float, float]
+    rms_pressure: tuple[float, float]
+    peak_pressure: tuple[float, float]
+    saturation_fraction: tuple[float, float]
+    full_cycle: bool
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Metrics:
+        """From the core's dict."""
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
+
+    def to_dict(self) -> dict[str, Any]:
+        """As plain values (JSON-ready)."""
+        return dataclasses.asdict(self)
+
+
+_ARRAYS = (
+    "time",
+    "q",
+    "qd",
+    "pressure",
+    "command",
+    "unsaturated",
+    "saturated",
+    "tip",
+    "q_ref",
+    "qd_ref",
+    "qdd_ref",
+    "tip_ref",
+    "condition",
+)
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A recorded run (python-control style): ``t, q, P = result`` unpacks time, curvatures
+    and applied pressures.
+
+    Attributes
+    ----------
+    time : (T,) array
+        Sample times (s).
+    q, qd : (T, 2) arrays
+        Curvatures (1/m) and their rates.
+    pressure : (T, 2) array
+        Pressure acting on the plant (after valve dynamics) (Pa).
+    command, unsaturated : (T, 2) arrays
+        The controller's saturated command and what it asked for (Pa).
+    saturated : (T, 2) bool array
+        Which valves were at a limit.
+    tip : (T, 2) array
+        Tip positions (m).
+    q_ref, qd_ref, qdd_ref, tip_ref : (T, 2) arrays or None
+        The reference (closed loop only): ``q̄, q̄', q̄''`` and the desired tip ``x̄``.
+    condition : (T,) array or None
+        Condition number of ``J_tip(q̄)``.
+    metrics : Metrics
+        Measures over the last full ``period``.
+    period : float
+        Cycle used for the metrics (s).
+    """
+
+    time: Array
+    q: Array
+    qd: Array
+    pressure: Array
+    command: Array
+    unsaturated: Array
+    saturated: NDArray[np.bool_]
+    tip: Array
+    q_ref: Array | None
+    qd_ref: Array | None
+    qdd_ref: Array | None
+    tip_ref: Array | None
+    condition: Array | None
+    metrics: Metrics | None
+    period: float
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SimulationResult:
+        """From the core's dict of arrays."""
+        metrics = Metrics.from_dict(d["metrics"]) if "metrics" in d else None
+        kwargs = {k: d.get(k) for k in _ARRAYS}
+        period = float(d.get("period", 0.0) or 0.0)
+        return cls(**kwargs, metrics=metrics, period=period)
+
+    def __iter__(self) -> Iterator[Array]:
+        return iter((self.time, self.q, self.pressure))
+
+    @property
+    def closed_loop(self) -> bool:
+        """Whether the run had a reference."""
+        return self.tip_ref is not None
+
+    def metrics_over(self, period: float, tolerance: float | None = None) -> Metrics:
+        """Metrics over another final window ``period`` (s)."""
+        area = self.metrics.desired_area if self.metrics else None
+        d = _cilia.metrics(
+            self.time,
+            self.tip,
+            self.pressure,
+            np.ascontiguousarray(self.saturated),
+            float(period),
+            tip_ref=self.tip_ref,
+            desired_area=area,
+            tolerance=tolerance,
+        )
+        return Metrics.from_dict(d)
+
+    def arrays(self) -> dict[str, Array]:
+        """The recorded arrays by name (closed-loop arrays only when present)."""
+        return {k: getattr(self, k) for k in _ARRAYS if getattr(self, k) is not None}
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Writes all arrays to a compressed ``.npz`` (atomically)."""
+        p = Path(path)
+        with atomic_open(p, "wb") as f:
+            np.savez_compressed(f, **self.arrays())
+        return p
+
+    def save_csv(self, path: str | Path) -> Path:
+        """Writes the arrays as CSV columns (``q1, q2, ...``), atomically."""
+        p = Path(path)
+        cols: list[tuple[str, Array]] = []
+        for name, a in self.arrays().items():
+            a = np.asarray(a)
+            if a.ndim == 1:
+                cols.append((name, a))
+            else:
+                cols += [(f"{name}{i + 1}", a[:, i]) for i in range(a.shape[1])]
+        header = ",".join(n for n, _ in cols)
+        data = np.column_stack([c.astype(np.float64) for _, c in cols])
+        with atomic_open(p, "w", newline="") as f:
+            np.savetxt(f, data, delimiter=",", header=header, comments="", fmt="%.10g")
+        return p
+
+
+def _steps(period: float | None, dt: float, name: str) -> int:
+    if period is None:
+        return 1
+    if not (math.isfinite(period) and period > 0):
+        raise ValueError(f"{name} must be finite and > 0 (s), got {period}")
+    n = round(period / dt)
+    if n < 1 or abs(n * dt - period) > 1e-9 * max(period, dt):
+        raise ValueError(f"{name} must be a whole multiple of dt = {dt} s, got {period}")
+    return n
+
+
+def _progress_callback(progress: bool | Callable[[float], Any], label: str):
+    if callable(progress):
+        return progress, None
+    if not progress:
+        return None, None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(
+        TextColumn(label),
+        BarColumn(),
+        TextColumn("{task.percentage:>3.0f}%"),
+        TimeRemainingColumn(),
+    )
+    task = bar.add_task(label, total=1.0)
+    bar.start()
+    return (lambda f: bar.update(task, completed=f)), bar
+
+
+def _pressure_source(pressure: Any, duration: float, sample: float, dt: float) -> dict[str, Any]:
+    if isinstance(pressure, Trapezoid):
+        return {"trapezoid": pressure.to_dict()}
+    if callable(pressure):
+        t = np.arange(0.0, duration + sample, sample)
+        try:
+            values = np.array([np.asarray(pressure(ti), dtype=np.float64) for ti in t])
+        except Exception as e:
+            raise ValueError(f"pressure(t) must return two pressures (Pa): {e}") from e
+        if values.shape != (t.size, 2):
+            raise ValueError(
+                f"pressure(t) must return two pressures (Pa), got shape {values.shape[1:]}"
+            )
+        return {"schedule": (0.0, sample, np.ascontiguousarray(values), "hold")}
+    arr = np.asarray(pressure, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(
+            "pressure must be a Trapezoid, a function of t, or an (M, 2) array sampled every "
+            f"pressure_step seconds; got shape {arr.shape}"
+        )
+    return {"schedule": (0.0, sample, np.ascontiguousarray(arr), "hold")}
+
+
+def simulate(
+    plant: CiliumParams | None = None,
+    *,
+    duration: float,
+    dt: float = 5e-5,
+    pressure: Trapezoid | Callable[[float], ArrayLike] | ArrayLike | None = None,
+    pressure_step: float | None = None,
+    controller: Controller | None = None,
+    timing: str = "sampled",
+    control_period: float | None = None,
+    record_period: float | None = None,
+    valve_time_constant: float = 0.0,
+    x0: ArrayLike | None = None,
+    period: float | None = None,
+    progress: bool | Callable[[float], Any] = False,
+) -> SimulationResult:
+    """Simulates the built-in plant (RK4 at ``dt``) driven open or closed loop.
+
+    Parameters
+    ----------
+    plant : CiliumParams, optional
+        The simulated cilium (default: the shipped default).
+    duration, dt : float
+        Simulated time and RK4 step (s). The default cilium needs ``dt <= 5.4e-5`` s for
+        sampled control; an unstable step is diagnosed with the step that would work.
+    pressure : Trapezoid, callable or (M, 2) array, optional
+        Open-loop input: a trapezoid, a function ``f(t) -> (P1, P2)`` sampled every
+        ``pressure_step`` (default ``control_period`` or ``dt``), or samples every
+        ``pressure_step`` seconds (held).
+    controller : Controller, optional
+        Closed loop (exactly one of ``pressure`` and ``controller``).
+    timing : {'sampled', 'continuous'}
+        See the module notes.
+    control_period, record_period : float, optional
+        Controller and recording periods (whole multiples of ``dt``; default every step).
+    valve_time_constant : float
+        First-order valve lag (s); 0 for ideal valves.
+    x0 : (4,) array, optional
+        Initial ``(q1, q2, qd1, qd2)`` (default: straight, at rest).
+    period : float, optional
+        Cycle for the metrics (default: the loop's or trapezoid's period).
+    progress : bool or callable
+        Show a progress bar (or call ``progress(fraction)``).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (the message names the argument).
+    SimulationError
+        The run stopped early; ``.partial`` holds the record so far, ``.kind`` says why and
+        ``.recommended_dt`` a stable step where that is the cause.
+    """
+    plant = plant if plant is not None else CiliumParams.default()
+    if not isinstance(plant, CiliumParams):
+        raise ValueError("plant must be a cilia.CiliumParams")
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be finite and > 0 (s), got {dt}")
+    control_every = _steps(control_period, dt, "control_period")
+    record_every = _steps(record_period, dt, "record_period")
+    if (pressure is None) == (controller is None):
+        raise ValueError("give exactly one of pressure (open loop) and controller (closed loop)")
+    kwargs: dict[str, Any] = {}
+    if controller is not None:
+        if not isinstance(controller, Controller):
+            raise ValueError("controller must be a cilia.Controller")
+        kwargs["controller"] = controller._inner
+    else:
+        sample = pressure_step if pressure_step is not None else (control_period or dt)
+        if not (math.isfinite(sample) and sample > 0):
+            raise ValueError(f"pressure_step must be finite and > 0 (s), got {sample}")
+        kwargs.update(_pressure_source(pressure, float(duration), float(sample), dt))
+    x0_arr = None if x0 is None else tuple(np.asarray(x0, dtype=np.float64).ravel())
+    callback, bar = _progress_callback(progress, "simulating")
+    try:
+        d = _cilia.simulate(
+            plant.to_dict(),
+            float(duration),
+            dt,
+            timing=timing,
+            control_every=control_every,
+            record_every=record_every,
+            valve_time_constant=float(valve_time_constant),
+            x0=x0_arr,
+            period=period,
+            progress=callback,
+            **kwargs,
+        )
+    except BaseException as e:
+        partial = getattr(e, "partial", None)
+        if isinstance(partial, dict):
+            e.partial = SimulationResult.from_dict(partial)  # type: ignore[attr-defined]
+        raise
+    finally:
+        if bar is not None:
+            bar.stop()
+    return SimulationResult.from_dict(d)
+
+
+def simulate_batch(
+    plants: Sequence[CiliumParams],
+    *,
+    duration: float,
+    dt: float = 5e-5,
+    controllers: Sequence[Controller] | None = None,
+    pressure: Trapezoid | None = None,
+    timing: str = "sampled",
+    control_period: float | None = None,
+    record_period: float | None = None,
+    valve_time_constant: float = 0.0,
+    x0: ArrayLike | None = None,
+    period: float | None = None,
+    on_error: str = "raise",
+) -> dict[str, Any]:
+    """Runs many plants in parallel (one Rust thread per core) and stacks the results.
+
+    Give either one ``Controller`` per plant or one ``pressure`` trapezoid for all. Returns a
+    dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
+    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``) and ``ok``
+    (a bool array). With ``on_error='nan'`` failed runs are NaN-filled instead of raising.
+    """
+    if on_error not in ("raise", "nan"):
+        raise ValueError(f"on_error must be 'raise' or 'nan', not {on_error!r}")
+    plants = list(plants)
+    if not plants or not all(isinstance(p, CiliumParams) for p in plants):
+        raise ValueError("plants must be a non-empty sequence of cilia.CiliumParams")
+    dt = float(dt)
+    kwargs: dict[str, Any] = {}
+    if controllers is not None:
+        controllers = list(controllers)
+        if not all(isinstance(c, Controller) for c in controllers):
+            raise ValueError("controllers must be cilia.Controller objects")
+        kwargs["controllers"] = [c._inner for c in controllers]
+    if pressure is not None:
+        if not isinstance(pressure, Trapezoid):
+            raise ValueError("pressure must be a cilia.Trapezoid for batch runs")
+        kwargs["trapezoid"] = pressure.to_dict()
+    x0_arr = None if x0 is None else tuple(np.asarray(x0, dtype=np.float64).ravel())
+    raw = _cilia.simulate_batch(
+        [p.to_dict() for p in plants],
+        float(duration),
+        dt,
+        timing=timing,
+        control_every=_steps(control_period, dt, "control_period"),
+        record_every=_steps(record_period, dt, "record_period"),
+        valve_time_constant=float(valve_time_constant),
+        x0=x0_arr,
+        period=period,
+        **kwargs,
+    )
+    errors = [r.get("error") for r in raw]
+    if on_error == "raise":
+        for i, e in enumerate(errors):
+            if e is not None:
+                raise SimulationError(f"batch run {i}: {e}")
+    good = next((r for r in raw if "error" not in r), None)
+    out: dict[str, Any] = {"errors": errors, "ok": np.array([e is None for e in errors])}
+    out["metrics"] = [Metrics.from_dict(r["metrics"]) if "metrics" in r else None for r in raw]
+    if good is None:
+        return out
+    for key in _ARRAYS:
+        if key not in good:
+            continue
+        template = np.asarray(good[key])
+        stack = np.full((len(raw), *template.shape), np.nan)
+        for i, r in enumerate(raw):
+            if "error" not in r:
+                stack[i] = r[key]
+        out[key] = stack.astype(bool) if template.dtype == bool else stack
+    return out
+
+
+def simulate_external(
+    plant: Any,
+    controller: Controller,
+    *,
+    duration: float,
+    control_period: float,
+    record_period: float | None = None,
+) -> SimulationResult:
+    """Closes the loop on any plant object with ``reset() -> (q, qd)`` and
+    ``step(pressure, dt) -> (q, qd)``: another simulator, or a real rig.
+
+    The controller runs in Rust every ``control_period`` seconds and calls ``plant.step``
+    with the ``(2,)`` pressure array (Pa) to advance by ``control_period``.
+    """
+    if not isinstance(controller, Controller):
+        raise ValueError("controller must be a cilia.Controller")
+    record_every = _steps(record_period, control_period, "record_period")
+    try:
+        d = _cilia.simulate_external(
+            plant,
+            controller._inner,
+            float(duration),
+            float(control_period),
+            record_every=record_every,
+        )
+    except BaseException as e:
+        partial = getattr(e, "partial", None)
+        if isinstance(partial, dict):
+            e.partial = SimulationResult.from_dict(partial)  # type: ignore[attr-defined]
+        raise
+    return SimulationResult.from_dict(d)
