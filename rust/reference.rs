@@ -269,7 +269,10 @@ pub fn clik_advance<P: TipPath + ?Sized>(
             t_start + h * (n + 1) as f64
         };
         let r = clik_rates(length, cfg, path, t_next, &q_next);
-        *state = ClikState { t: t_next, sample: r };
+        *state = ClikState {
+            t: t_next,
+            sample: r,
+        };
         sample = Some(r);
     }
     match sample {
