@@ -231,15 +231,64 @@ def track(
     )
 
 
-def _register_optional_commands() -> None:
-    """Commands of the other pipeline stages (video, identification, reproduction)."""
-    from cilia import cli_video
+@app.command()
+def reproduce(
+    output: Path = typer.Option(Path("cilia-report"), "--output", "-o", help="Report folder."),
+    quick: bool = typer.Option(
+        False, "--quick", help="A smaller study (3 filmed cycles, 3 frequencies, 8 plants)."
+    ),
+    video: Path | None = typer.Option(
+        None,
+        "--video",
+        help="Your own recording (trapezoidal drive, valve clicks in its audio); "
+        "default: a synthetic experiment.",
+    ),
+    config: Path | None = typer.Option(
+        None,
+        "--config",
+        help="Prior parameters (TOML): lengths, masses, inertias, pressure limits, nominal areas.",
+    ),
+    seed: int = typer.Option(
+        0, help="Seed of the rendered video's noise and the Monte Carlo study."
+    ),
+) -> None:
+    """The paper's whole study: film, extract, sync, fold, identify, control, robustness.
 
-    for command in cli_video.app.registered_commands:
-        app.registered_commands.append(command)
+    Writes an HTML report with figures (PNG, SVG) and tables (CSV, JSON) into --output.
+    """
+    from dataclasses import replace
+
+    from cilia.reproduce import StudySettings, results_json
+    from cilia.reproduce import reproduce as run_study
+
+    if video is not None and not video.exists():
+        raise typer.BadParameter(f"{video} does not exist", param_hint="--video")
+    prior = _load_params(config, "--config") if config else None
+    settings = StudySettings.quick() if quick else StudySettings()
+    settings = replace(settings, seed=seed)
+    try:
+        index = run_study(output, settings=settings, video=video, config=prior)
+    except ValueError as e:
+        console.print(f"[red]error:[/] {e}")
+        raise typer.Exit(2) from None
+    res = results_json(index)
+    control = res.get("control", {})
+    for s in control.get("statements", []):
+        style = {"note": "green", "warning": "yellow", "failure": "red"}[s["kind"]]
+        console.print(f"[{style}]•[/] {s['text']}")
+    console.print(f"\nreport: [bold]{index}[/]")
 
 
-_register_optional_commands()
+def _register_stage_commands() -> None:
+    """The pipeline's other stages (video, identification) as commands of this tool."""
+    from cilia import cli_identify, cli_video
+
+    for sub in (cli_video.app, cli_identify.app):
+        for command in sub.registered_commands:
+            app.registered_commands.append(command)
+
+
+_register_stage_commands()
 
 
 def main() -> None:

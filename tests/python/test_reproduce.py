@@ -1,0 +1,115 @@
+"""`cilia reproduce --quick` end to end: the report's files, figures and numbers (issue
+acceptance), and the HTML itself (well-formed, every linked file present, and rendered by a
+headless browser when one is installed)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cilia.cli import app
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("study") / "report"
+    r = CliRunner().invoke(app, ["reproduce", "--quick", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "report:" in r.output
+    return out
+
+
+def test_report_files_and_figures_exist(report):
+    assert (report / "index.html").stat().st_size > 100_000
+    for name in ("fig1c", "fig1de", "fig3", "fig4", "fig5a", "fig5b_paper_continuous",
+                 "fig5b_robust_sampled", "fig6", "robustness"):  # fmt: skip
+        assert (report / "figures" / f"{name}.png").stat().st_size > 5_000, name
+    for name in ("fig4", "fig5a", "fig6", "robustness"):
+        assert (report / "figures" / f"{name}.svg").exists()
+    for table in ("identified_ratios", "control", "matched", "robustness", "conditions"):
+        assert (report / "tables" / f"{table}.csv").exists()
+        rows = json.loads((report / "tables" / f"{table}.json").read_text())
+        assert rows, table
+    assert "stiffness" in (report / "identified_params.toml").read_text()
+    assert not list(report.parent.glob(".report.*")), "staging folder left behind"
+
+
+def test_numbers_meet_the_acceptance(report):
+    res = json.loads((report / "results.json").read_text())
+    control = res["control"]
+    # Matched plant: the paper's law reaches >= 95% of the desired area everywhere.
+    assert control["matched_paper_continuous_min_area_fraction"] >= 0.95
+    # On the true cilium the open loop reaches far less, the closed loop beats it.
+    cmp = control["open_vs_robust_at_f0"]
+    assert abs(cmp["open_area_fraction"]) < 0.5
+    assert abs(cmp["robust_area_fraction"] - 1.0) < abs(cmp["open_area_fraction"] - 1.0)
+    assert cmp["robust_rms_error_m"] < 0.2 * cmp["open_rms_error_m"]
+    # Where the paper's law fails on the mismatched cilium, the report says so plainly.
+    failures = [s["text"] for s in control["statements"] if s["kind"] == "failure"]
+    assert any(t.startswith("paper (continuous)") for t in failures)
+    # The measurement and identification are accurate against the truth.
+    assert max(res["measurement"]["curvature_rms_error_fraction_of_range"]) < 0.03
+    assert abs(res["measurement"]["sync_error_s"]) < 0.04
+    assert max(res["identification"]["stiffness_ratio_error"]) < 0.05
+    assert res["paper_formulation"]["condition_number"] > 100
+    robust = {r["scheme"]: r for r in res["robustness"]}
+    assert robust["robust (1 kHz)"]["area_fraction_median"] > 0.8
+
+
+class _Links(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.files: list[str] = []
+        self.images = 0
+        self.stack: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag not in ("img", "meta", "br"):
+            self.stack.append(tag)
+        if tag == "img":
+            self.images += 1
+            assert a["src"].startswith("data:image/png;base64,")
+            self.files.append(a["data-file"])
+        if tag == "a" and not a["href"].startswith("#"):
+            self.files.append(a["href"])
+
+    def handle_endtag(self, tag):
+        assert self.stack, f"unbalanced </{tag}>"
+        assert self.stack[-1] == tag, f"unbalanced </{tag}>"
+        self.stack.pop()
+
+
+def test_html_is_well_formed_and_every_file_it_names_exists(report):
+    parser = _Links()
+    parser.feed((report / "index.html").read_text("utf-8"))
+    assert not parser.stack, f"unclosed tags {parser.stack}"
+    assert parser.images >= 9
+    for f in parser.files:
+        assert (report / f).exists(), f
+
+
+def test_headless_browser_renders_the_report(report, tmp_path):
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no chromium installed (the CI installs it from Debian)")
+    shot = tmp_path / "page.png"
+    args = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+            "--window-size=1200,3000"]  # fmt: skip
+    dom = subprocess.run(
+        [*args, "--dump-dom", (report / "index.html").as_uri()],
+        capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    assert "Robustness to plant-model mismatch" in dom.stdout
+    assert dom.stdout.count("<img") >= 9
+    subprocess.run(
+        [*args, f"--screenshot={shot}", (report / "index.html").as_uri()],
+        capture_output=True, timeout=120, check=True,
+    )  # fmt: skip
+    assert shot.stat().st_size > 20_000
