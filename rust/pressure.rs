@@ -5,7 +5,9 @@ use core::fmt;
 use nalgebra::Vector2;
 
 /// A periodic trapezoidal pressure wave per segment: rise, hold at `baseline + amplitude`, fall,
-/// rest at `baseline`. `rise`, `hold` and `fall` are fractions of the period.
+/// rest at `baseline`. `rise`, `hold` and `fall` are fractions of the period. The wave runs
+/// forever, or for `cycles` periods from `delay` on (an experiment's valves rest before and
+/// after).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrapezoidWave {
     /// Peak minus baseline pressure per segment (Pa).
@@ -22,6 +24,9 @@ pub struct TrapezoidWave {
     pub fall: f64,
     /// Time of the first rise's start (s).
     pub delay: f64,
+    /// Number of cycles driven from `delay` on, >= 1; `None` for an endless wave. With
+    /// `Some(n)` the pressure is at `baseline` before `delay` and from `delay + n·period` on.
+    pub cycles: Option<u32>,
 }
 
 /// An invalid trapezoid: names the field.
@@ -54,6 +59,7 @@ impl TrapezoidWave {
             hold: 0.4,
             fall: 0.1,
             delay: 0.0,
+            cycles: None,
         }
     }
 
@@ -90,6 +96,12 @@ impl TrapezoidWave {
                 requirement: "finite",
             });
         }
+        if self.cycles == Some(0) {
+            return Err(WaveError {
+                field: "cycles",
+                requirement: "at least 1 (None for an endless wave)",
+            });
+        }
         if !self
             .amplitude
             .iter()
@@ -119,7 +131,8 @@ impl TrapezoidWave {
         }
     }
 
-    /// Phase `u ∈ [0, 1)` of time `t`.
+    /// Phase `u ∈ [0, 1)` of time `t`, 0 at the start of a rise. Defined for all `t`, also
+    /// outside a finite wave's cycles.
     #[inline]
     pub fn phase(&self, t: f64) -> f64 {
         let x = (t - self.delay) / self.period;
@@ -128,6 +141,36 @@ impl TrapezoidWave {
             0.0
         } else {
             u
+        }
+    }
+
+    /// Whether time `t` lies within the driven cycles: always for an endless wave, else in
+    /// `[delay, delay + cycles·period)`.
+    #[inline]
+    pub fn is_driving(&self, t: f64) -> bool {
+        match self.cycles {
+            None => true,
+            Some(n) => t >= self.delay && t < self.delay + f64::from(n) * self.period,
+        }
+    }
+
+    /// Normalized wave in `[0, 1]` at time `t`: the shape at `t`'s phase within the driven
+    /// cycles, 0 outside them.
+    ///
+    /// # Example
+    /// ```
+    /// let w = cilia::TrapezoidWave { delay: 1.0, cycles: Some(2), ..cilia::TrapezoidWave::paper(8.0) };
+    /// assert_eq!(w.level(0.5), 0.0); // before the first cycle
+    /// assert_eq!(w.level(3.0), 1.0); // holding in the first
+    /// assert_eq!(w.level(11.0), 1.0); // holding in the second
+    /// assert_eq!(w.level(19.0), 0.0); // a third cycle would hold here
+    /// ```
+    #[inline]
+    pub fn level(&self, t: f64) -> f64 {
+        if self.is_driving(t) {
+            self.shape(self.phase(t))
+        } else {
+            0.0
         }
     }
 
@@ -142,7 +185,7 @@ impl TrapezoidWave {
     /// ```
     #[inline]
     pub fn sample(&self, t: f64) -> Vector2<f64> {
-        let s = self.shape(self.phase(t));
+        let s = self.level(t);
         Vector2::new(
             self.baseline[0] + self.amplitude[0] * s,
             self.baseline[1] + self.amplitude[1] * s,
@@ -160,5 +203,89 @@ impl TrapezoidWave {
             (self.rise + self.hold) * p,
             (self.rise + self.hold + self.fall) * p,
         ]
+    }
+
+    /// All times in `[start, stop)` where the valves switch (the [`switch_offsets`] of every
+    /// driven cycle), strictly increasing: a zero-length phase, or a rest of zero length before
+    /// the next rise, gives one time. The last cycle of a finite wave ends with a switch at
+    /// `delay + cycles·period` only when its fall ends there. A non-finite `start` or `stop`,
+    /// or `stop < start`, gives no times.
+    ///
+    /// # Example
+    /// ```
+    /// let w = cilia::TrapezoidWave { delay: 1.0, cycles: Some(2), ..cilia::TrapezoidWave::paper(8.0) };
+    /// let times: Vec<f64> = w.switch_times(0.0, 100.0).collect();
+    /// assert_eq!(times, [1.0, 1.8, 5.0, 5.8, 9.0, 9.8, 13.0, 13.8]);
+    /// ```
+    ///
+    /// [`switch_offsets`]: Self::switch_offsets
+    pub fn switch_times(&self, start: f64, stop: f64) -> SwitchTimes {
+        let p = self.period;
+        let mut first = libm::floor((start - self.delay) / p) - 1.0;
+        let mut last = libm::ceil((stop - self.delay) / p) + 1.0;
+        if let Some(n) = self.cycles {
+            first = first.max(0.0);
+            last = last.min(f64::from(n) - 1.0);
+        }
+        if !(start.is_finite() && stop.is_finite() && start <= stop) {
+            // Empty: the cycle counter starts past the last cycle.
+            (first, last) = (1.0, 0.0);
+        }
+        SwitchTimes {
+            delay: self.delay,
+            period: p,
+            offsets: self.switch_offsets(),
+            start,
+            stop,
+            cycle: first,
+            last,
+            index: 0,
+            previous: f64::NEG_INFINITY,
+        }
+    }
+}
+
+/// The valve switching times of a [`TrapezoidWave`] in a window, from
+/// [`TrapezoidWave::switch_times`]. Allocation-free.
+#[derive(Clone, Debug)]
+pub struct SwitchTimes {
+    delay: f64,
+    period: f64,
+    offsets: [f64; 4],
+    start: f64,
+    stop: f64,
+    // Cycle index (counted from the one starting at `delay`) and the last one to visit; floats
+    // so that no window overflows an integer.
+    cycle: f64,
+    last: f64,
+    index: usize,
+    previous: f64,
+}
+
+impl Iterator for SwitchTimes {
+    type Item = f64;
+
+    fn next(&mut self) -> Option<f64> {
+        while self.cycle <= self.last {
+            let offset = self.offsets[self.index];
+            // An offset of a whole period (no rest) is the next cycle's rise start: computed
+            // the same way, so that the two coincide exactly and count once.
+            let t = if offset >= self.period {
+                self.delay + (self.cycle + 1.0) * self.period
+            } else {
+                self.delay + self.cycle * self.period + offset
+            };
+            if self.index == 3 {
+                self.index = 0;
+                self.cycle += 1.0;
+            } else {
+                self.index += 1;
+            }
+            if t >= self.start && t < self.stop && t > self.previous {
+                self.previous = t;
+                return Some(t);
+            }
+        }
+        None
     }
 }

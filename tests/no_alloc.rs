@@ -87,6 +87,18 @@ fn main() {
         sink += x.q[1];
     });
 
+    let finite = TrapezoidWave {
+        delay: 1.0,
+        cycles: Some(3),
+        ..TrapezoidWave::paper(8.0)
+    };
+    count("finite trapezoid: levels and switch times", || {
+        for k in 0..1000 {
+            sink += finite.level(k as f64 * 0.03);
+        }
+        sink += finite.switch_times(-10.0, 40.0).sum::<f64>();
+    });
+
     let q = Vector2::new(300.0, -120.0);
     let qd = Vector2::new(40.0, 10.0);
     count("kinematics, dynamics and drag", || {

@@ -165,6 +165,95 @@ fn trapezoid_has_the_papers_shape() {
 }
 
 #[test]
+fn finite_trapezoid_rests_outside_its_cycles() {
+    let endless = TrapezoidWave {
+        delay: 1.0,
+        ..TrapezoidWave::paper(8.0)
+    };
+    let w = TrapezoidWave {
+        cycles: Some(2),
+        ..endless
+    };
+    w.validate().unwrap();
+    // Inside [delay, delay + 2 period) the finite wave is the endless one; outside at baseline.
+    for k in 0..2000 {
+        let t = -10.0 + k as f64 * 0.0173;
+        let inside = (1.0..17.0).contains(&t);
+        assert_eq!(w.is_driving(t), inside, "t = {t}");
+        let want = if inside {
+            endless.sample(t)
+        } else {
+            Vector2::zeros()
+        };
+        assert_eq!(w.sample(t), want, "t = {t}");
+        assert_eq!(w.phase(t), endless.phase(t));
+    }
+    // The end is exclusive: the third rise never starts.
+    assert_eq!(w.level(17.0 + 0.4), 0.0);
+    assert_relative_eq!(endless.level(17.0 + 0.4), 0.5, max_relative = 1e-12);
+    let mut bad = w;
+    bad.cycles = Some(0);
+    assert_eq!(bad.validate().unwrap_err().field, "cycles");
+}
+
+#[test]
+fn switch_times_honour_delay_cycles_and_the_window() {
+    let w = TrapezoidWave {
+        delay: 1.0,
+        cycles: Some(2),
+        ..TrapezoidWave::paper(8.0)
+    };
+    let all: Vec<f64> = w.switch_times(0.0, 100.0).collect();
+    let want = [1.0, 1.8, 5.0, 5.8, 9.0, 9.8, 13.0, 13.8];
+    assert_eq!(all.len(), want.len());
+    for (t, e) in all.iter().zip(want) {
+        assert_relative_eq!(*t, e, max_relative = 1e-12);
+    }
+    // Half-open window: a switch at `start` counts, one at `stop` does not.
+    assert_eq!(w.switch_times(5.0, 9.0).count(), 2);
+    assert_eq!(w.switch_times(5.0, 9.0).next(), Some(5.0));
+    // Every switch is a kink of the wave (its slope jumps), and the wave has no other kink.
+    let endless = TrapezoidWave { cycles: None, ..w };
+    let slope = |t: f64, h: f64| (endless.level(t + h) - endless.level(t)) / h;
+    let switches: Vec<f64> = endless.switch_times(0.0, 24.0).collect();
+    assert_eq!(switches.len(), 12);
+    for k in 1..2400 {
+        let t = k as f64 * 0.01;
+        let kink = (slope(t, 1e-4) - slope(t, -1e-4)).abs() > 1e-3;
+        let near = switches.iter().any(|s| (s - t).abs() < 1e-9);
+        assert_eq!(kink, near, "t = {t}");
+    }
+    let before: Vec<f64> = endless.switch_times(-8.0, 0.0).collect();
+    for (t, e) in before.iter().zip([-7.0, -6.2, -3.0, -2.2]) {
+        assert_relative_eq!(*t, e, max_relative = 1e-12);
+    }
+    assert_eq!(before.len(), 4);
+    // Zero-length rest: the end of the fall is the next rise's start, one switch, not two; the
+    // last cycle's fall still ends with a switch.
+    let no_rest = TrapezoidWave {
+        rise: 0.5,
+        hold: 0.0,
+        fall: 0.5,
+        delay: 0.0,
+        cycles: Some(2),
+        ..w
+    };
+    let t: Vec<f64> = no_rest.switch_times(-1.0, 20.0).collect();
+    assert_eq!(t, [0.0, 4.0, 8.0, 12.0, 16.0]);
+    let t: Vec<f64> = TrapezoidWave {
+        cycles: None,
+        ..no_rest
+    }
+    .switch_times(0.0, 16.0)
+    .collect();
+    assert_eq!(t, [0.0, 4.0, 8.0, 12.0]);
+    // Degenerate windows give nothing rather than looping or panicking.
+    assert_eq!(w.switch_times(3.0, 2.0).count(), 0);
+    assert_eq!(w.switch_times(f64::NAN, 2.0).count(), 0);
+    assert_eq!(endless.switch_times(0.0, f64::INFINITY).count(), 0);
+}
+
+#[test]
 fn metrics_helpers_follow_their_definitions() {
     // A regular N-gon inscribed in a circle of radius r has area (N/2) r² sin(2π/N).
     let (r, n) = (2.0, 64);

@@ -20,7 +20,8 @@ from pathlib import Path
 import av
 import numpy as np
 
-from cilia import render, sync, video
+import cilia
+from cilia import render, video
 
 
 def best_of(repeats: int, run) -> float:
@@ -42,7 +43,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.mp4"
-        schedule = sync.TrapezoidSchedule(delay=0.37)
+        schedule = cilia.Trapezoid(delay=0.37)
         q = render.realistic_trajectory(np.arange(frames) / 25.0, schedule)
         start = time.perf_counter()
         rendered = render.render_video(path, q, fps=25.0)

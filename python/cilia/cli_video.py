@@ -21,7 +21,7 @@ import typer
 from cilia import fold as folding
 from cilia import render as rendering
 from cilia import video
-from cilia.sync import TrapezoidSchedule
+from cilia.simulation import Trapezoid
 
 __all__ = ["app", "extract", "fold", "render"]
 
@@ -301,7 +301,7 @@ def render(
     if output.suffix.lower() not in (".mp4", ".avi", ".mkv", ".mov"):
         raise typer.BadParameter("must end in .mp4, .avi, .mkv or .mov", param_hint="OUTPUT")
     base_uv = _numbers(base, 2, "--base", "two pixel coordinates U,V")
-    schedule = TrapezoidSchedule(period=period, delay=delay, cycles=cycles)
+    schedule = Trapezoid(period=period, delay=delay, cycles=cycles)
     if csv_path is not None:
         q = _read_q(csv_path)
     else:

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cilia import pcc
 from cilia.fold import FoldResult
-from cilia.sync import TrapezoidSchedule
+from cilia.simulation import Trapezoid
 from cilia.video import Calibration, FrameMeasurement
 
 __all__ = ["plot_curvatures", "plot_folded", "plot_overlay"]
@@ -51,7 +51,7 @@ def plot_curvatures(
     path: str | Path,
     *,
     reference: tuple[ArrayLike, ArrayLike] | None = None,
-    schedule: TrapezoidSchedule | None = None,
+    schedule: Trapezoid | None = None,
     dpi: int = 120,
 ) -> Path:
     """Curvatures of both segments over time (paper Fig. 1C).
@@ -64,7 +64,7 @@ def plot_curvatures(
         PNG file.
     reference : tuple of array_like, optional
         ``(times, q)`` drawn dashed, e.g. the ground truth of a rendered video.
-    schedule : TrapezoidSchedule, optional
+    schedule : Trapezoid, optional
         Valve pressure drawn on a twin axis.
     dpi : int
         Resolution.
@@ -111,7 +111,7 @@ def plot_folded(
     q: ArrayLike,
     path: str | Path,
     *,
-    schedule: TrapezoidSchedule | None = None,
+    schedule: Trapezoid | None = None,
     segments: Sequence[int] = (0, 1),
     dpi: int = 120,
 ) -> Path:
@@ -127,7 +127,7 @@ def plot_folded(
         The samples that were folded.
     path : str or Path
         PNG file.
-    schedule : TrapezoidSchedule, optional
+    schedule : Trapezoid, optional
         Valve pressures, placed in video time (e.g. by :func:`cilia.sync.fit_offset`).
     segments : sequence of int
         Which channels to draw, one panel each: ``(0,)`` is Fig. 1D, ``(1,)`` Fig. 1E.

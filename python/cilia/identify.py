@@ -71,7 +71,6 @@ from cilia import fold as folding
 from cilia.model import Cilium
 from cilia.params import CiliumParams
 from cilia.simulation import SimulationError, Trapezoid, simulate, simulate_batch
-from cilia.sync import TrapezoidSchedule
 
 Array = NDArray[np.float64]
 
@@ -163,14 +162,12 @@ class PressureRecord:
         return np.stack([np.interp(t, self.time, self.pressure[:, i]) for i in range(2)], axis=1)
 
 
-PressureInput = Trapezoid | TrapezoidSchedule | PressureRecord | Callable[[Array], ArrayLike]
+PressureInput = Trapezoid | PressureRecord | Callable[[Array], ArrayLike]
 
 
 def _pressure_function(pressure: Any, time: Array) -> tuple[Any, float | None]:
     """``pressure`` as a callable of times plus its period if it has one."""
     if isinstance(pressure, Trapezoid):
-        return pressure, pressure.period
-    if isinstance(pressure, TrapezoidSchedule):
         return pressure, pressure.period
     if isinstance(pressure, PressureRecord):
         return pressure, None
@@ -180,8 +177,8 @@ def _pressure_function(pressure: Any, time: Array) -> tuple[Any, float | None]:
         arr = np.asarray(pressure, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(
-            "pressure must be a cilia.Trapezoid, a TrapezoidSchedule, a PressureRecord, a "
-            "function of times, or an (N, 2) array of pressures (Pa) at the sample times"
+            "pressure must be a cilia.Trapezoid, a PressureRecord, a function of times, or an "
+            "(N, 2) array of pressures (Pa) at the sample times"
         ) from None
     if arr.shape != (time.size, 2):
         raise ValueError(
@@ -204,13 +201,10 @@ def _covered(source: Any, times: Array) -> None:
 
 
 def _pressure_at(source: Any, times: Array) -> Array:
-    if isinstance(source, TrapezoidSchedule):
-        values = source.pressures(times)
-    else:
-        try:
-            values = source(times)
-        except Exception as error:
-            raise ValueError(f"pressure(times) failed: {error}") from error
+    try:
+        values = source(times)
+    except Exception as error:
+        raise ValueError(f"pressure(times) failed: {error}") from error
     values = np.asarray(values, dtype=float)
     if values.shape != (times.size, 2):
         raise ValueError(
@@ -248,8 +242,8 @@ class IdentificationData:
         RMS difference between the measured samples and the smooth curve (1/m): an estimate
         of the measurement noise.
     source : object
-        The pressure input (a :class:`~cilia.Trapezoid`, ``TrapezoidSchedule``,
-        :class:`PressureRecord` or a function of times), used by the validation simulation.
+        The pressure input (a :class:`~cilia.Trapezoid`, :class:`PressureRecord` or a
+        function of times), used by the validation simulation.
     fold : FoldResult or None
         The fold, when the derivatives came from one.
     dropped : int
@@ -377,7 +371,7 @@ def identification_data(
     q : array_like, shape (N, 2)
         Measured curvatures (1/m). Rows with NaN (frames the extraction could not measure) give
         no regression row; the fold ignores them, the filter treats them as gaps.
-    pressure : Trapezoid, TrapezoidSchedule, PressureRecord, callable or array_like
+    pressure : Trapezoid, PressureRecord, callable or array_like
         The pressures: the wave driving the valves, measured pressures at their own times, a
         function of times returning ``(T, 2)`` (Pa), or an ``(N, 2)`` array at the sample times.
     derivatives : {'fold', 'savgol'}
@@ -1285,27 +1279,9 @@ def _plan(params: CiliumParams, data: IdentificationData) -> _Plan:
     trapezoid = None
     schedule = None
     source = data.source
-    if isinstance(source, TrapezoidSchedule) and source.cycles is None:
-        source = Trapezoid(
-            amplitude=source.amplitudes,
-            period=source.period,
-            rise=source.rise,
-            hold=source.hold,
-            fall=source.fall,
-            baseline=source.baselines,
-            delay=source.delay,
-        )
     if isinstance(source, Trapezoid):
         # Simulation time starts at the first row: shift the wave (exact, no resampling).
-        trapezoid = Trapezoid(
-            amplitude=source.amplitude,
-            period=source.period,
-            rise=source.rise,
-            hold=source.hold,
-            fall=source.fall,
-            baseline=source.baseline,
-            delay=source.delay - start,
-        )
+        trapezoid = source.shifted(source.delay - start)
     else:
         # Held samples taken mid-interval: second-order accurate on the ramps.
         grid = start + (np.arange(math.ceil(duration / step) + 2) + 0.5) * step

@@ -6,8 +6,8 @@ draws the two-segment cilium whose centerline is the PCC backbone of :mod:`cilia
 rounded or flat tip), standing on a rectangular holder behind its base. A camera looks at it
 against a backlight with uneven illumination (vignette and a linear gradient), optical blur and
 sensor noise, and the frames are written to a real video file with OpenCV. Optionally the valve
-clicks of the pressure schedule (:mod:`cilia.sync`) are written as audio: a WAV file beside the
-video, or muxed into the container with PyAV.
+clicks of the pressure wave (:class:`cilia.Trapezoid`, :mod:`cilia.sync`) are written as audio:
+a WAV file beside the video, or muxed into the container with PyAV.
 
 :func:`realistic_trajectory` is the built-in curvature history: each segment follows the
 trapezoidal pressure through a first-order lag, ``tau q' + q = q_max shape(t)``. It is an
@@ -31,7 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from cilia import pcc
-from cilia.sync import TrapezoidSchedule, write_wav
+from cilia.simulation import Trapezoid
+from cilia.sync import write_wav
 from cilia.video import Calibration
 
 __all__ = [
@@ -358,7 +359,7 @@ class RenderResult:
 
 def realistic_trajectory(
     times: ArrayLike,
-    schedule: TrapezoidSchedule | None = None,
+    schedule: Trapezoid | None = None,
     *,
     lengths: Sequence[float] = (3e-3, 5e-3),
     bending: Sequence[float] = (1.92, 1.92),
@@ -374,9 +375,9 @@ def realistic_trajectory(
     ----------
     times : array_like, shape (N,)
         Increasing times (s), >= 0.
-    schedule : TrapezoidSchedule, optional
-        Pressure timing; ``TrapezoidSchedule()`` when omitted (its amplitudes are ignored: the
-        peak bending is ``bending``).
+    schedule : Trapezoid, optional
+        Pressure timing; ``Trapezoid()`` when omitted (its amplitude is ignored: the peak
+        bending is ``bending``).
     lengths : sequence of float
         ``(L1, L2)`` (m).
     bending : sequence of float
@@ -401,7 +402,7 @@ def realistic_trajectory(
         raise ValueError(f"bending must be two finite angles (rad), got {bending!r}")
     if taus.shape != (2,) or not np.all(np.isfinite(taus)) or np.any(taus <= 0.0):
         raise ValueError(f"time_constants must be two finite lags > 0 (s), got {taus!r}")
-    schedule = schedule or TrapezoidSchedule()
+    schedule = schedule or Trapezoid()
     # Fine grid from 0: the lag starts at rest. The input is sampled mid-step, which makes the
     # zero-order-hold recursion second-order accurate (error ~1e-7 of the range for dt = 1e-4 s).
     dt = min(1e-4, float(taus.min()) / 50.0)
@@ -486,7 +487,7 @@ def render_video(
     *,
     fps: float = 25.0,
     scene: Scene | None = None,
-    schedule: TrapezoidSchedule | None = None,
+    schedule: Trapezoid | None = None,
     audio: str = "none",
     audio_rate: int = 44100,
     codec: str | None = None,
@@ -505,7 +506,7 @@ def render_video(
         Frame rate (Hz), > 0.
     scene : Scene, optional
         Camera, lighting and cilium; ``Scene()`` when omitted.
-    schedule : TrapezoidSchedule, optional
+    schedule : Trapezoid, optional
         Valve timing for the click track (its ``delay`` is the video time of the first rise).
         Required unless ``audio == "none"``.
     audio : {"none", "wav", "mux"}

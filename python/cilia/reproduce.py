@@ -128,22 +128,19 @@ def _film(true: CiliumParams, settings: StudySettings, folder: Path):
     """Simulates the true cilium under the trapezoid and renders the video with clicks."""
     from cilia import render
     from cilia.simulation import simulate
-    from cilia.sync import TrapezoidSchedule
 
-    wave = Trapezoid(period=settings.period, delay=settings.lead_in)
+    # The valves drive (and click) only during the filmed cycles; the cilium rests before.
+    wave = Trapezoid(period=settings.period, delay=settings.lead_in, cycles=settings.video_cycles)
     duration = settings.lead_in + settings.video_cycles * settings.period
     frame = 1.0 / settings.fps
     run = simulate(true, duration=duration, pressure=wave, record_period=frame, dt=5e-5)
-    schedule = TrapezoidSchedule(
-        period=settings.period, delay=settings.lead_in, cycles=settings.video_cycles
-    )
     scene = render.Scene(size=settings.video_size, lengths=true.length)
     video = render.render_video(
         folder / "experiment.mp4",
         run.q,
         fps=settings.fps,
         scene=scene,
-        schedule=schedule,
+        schedule=wave,
         audio="mux",
         seed=settings.seed,
     )
@@ -169,7 +166,7 @@ def _synchronise(video_path: Path, extraction, period: float):
     clicks = sync.detect_clicks(samples, rate)
     return sync.fit_offset(
         clicks,
-        sync.TrapezoidSchedule(period=period),
+        Trapezoid(period=period),
         curvature_times=extraction.time,
         curvatures=extraction.q,
     )

@@ -49,9 +49,26 @@ __all__ = [
 class Trapezoid:
     """The paper's open-loop input: a periodic trapezoidal pressure per segment.
 
-    ``rise``, ``hold`` and ``fall`` are fractions of the period; the rest of the period is at
-    ``baseline``. The paper gives 120 kPa (base) / 140 kPa (tip) and an 8-s period; the ramp
-    fractions (10% / 40% / 10%) are an assumption.
+    Both segments are driven synchronously: rise, hold at ``baseline + amplitude``, fall, rest
+    at ``baseline``. The paper gives 120 kPa (base) / 140 kPa (tip) and an 8-s period; the ramp
+    fractions (10% / 40% / 10%) are an assumption (DESIGN.md §9). The wave is the Rust core's
+    ``TrapezoidWave``: every value below is computed there.
+
+    Parameters
+    ----------
+    amplitude : tuple of float
+        Peak minus baseline pressure of the (base, tip) segment (Pa).
+    period : float
+        Period (s), > 0.
+    rise, hold, fall : float
+        Durations as fractions of the period, >= 0, summing to <= 1; the rest is the remainder.
+    baseline : tuple of float
+        Gauge pressure at rest (Pa).
+    delay : float
+        Time of the first rise's start (s); in video time, where the wave sits in the video.
+    cycles : int or None
+        Number of cycles driven from ``delay`` on; ``None`` for an endless wave. Outside them
+        the pressure is at its baseline and the valves are silent.
     """
 
     amplitude: tuple[float, float] = (120e3, 140e3)
@@ -61,6 +78,7 @@ class Trapezoid:
     fall: float = 0.1
     baseline: tuple[float, float] = (0.0, 0.0)
     delay: float = 0.0
+    cycles: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "baseline"):
@@ -68,6 +86,15 @@ class Trapezoid:
             if len(v) != 2:
                 raise ValueError(f"{name} must be two pressures (Pa), one per segment")
             object.__setattr__(self, name, v)
+        if self.cycles is not None:
+            # Integral floats (2.0) are accepted as counts; the core checks cycles >= 1.
+            try:
+                whole = not isinstance(self.cycles, bool) and int(self.cycles) == self.cycles
+            except (TypeError, ValueError, OverflowError):
+                whole = False
+            if not whole:
+                raise ValueError(f"cycles must be None or an integer >= 1, got {self.cycles!r}")
+            object.__setattr__(self, "cycles", int(self.cycles))
         # Validated by the core (names the field).
         _cilia.trapezoid_sample(self.to_dict(), np.zeros(1))
 
@@ -78,23 +105,75 @@ class Trapezoid:
         d["baseline"] = list(self.baseline)
         return d
 
+    def _times(self, t: ArrayLike) -> Array:
+        return np.ascontiguousarray(np.asarray(t, dtype=np.float64).ravel())
+
     def __call__(self, t: ArrayLike) -> Array:
         """Pressures (Pa) at times ``t``: ``(2,)`` for a scalar, ``(T, 2)`` for an array."""
-        arr = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        out = _cilia.trapezoid_sample(self.to_dict(), np.ascontiguousarray(arr.ravel()))
-        return out[0] if np.ndim(t) == 0 else out
+        out = _cilia.trapezoid_sample(self.to_dict(), self._times(t))
+        return out[0] if np.ndim(t) == 0 else out.reshape((*np.shape(t), 2))
 
-    def switch_times(self, duration: float) -> Array:
-        """Times in ``[0, duration)`` at which the valves switch (start of rise, hold, fall and
-        rest), sorted; a zero-length phase gives one time, not two."""
-        offsets = np.unique(
-            np.array([0.0, self.rise, self.rise + self.hold, self.rise + self.hold + self.fall])
-            * self.period
-        )
-        offsets = offsets[offsets < self.period]
-        k = np.arange(math.floor(-self.delay / self.period), math.ceil(duration / self.period) + 1)
-        times = (self.delay + k[:, None] * self.period + offsets[None, :]).ravel()
-        return np.sort(times[(times >= 0.0) & (times < duration)])
+    def pressures(self, times: ArrayLike) -> Array:
+        """Gauge pressures ``(P1, P2)`` (Pa) at ``times``; the same as calling the wave.
+
+        Parameters
+        ----------
+        times : array_like, shape (N,)
+            Times (s).
+
+        Returns
+        -------
+        ndarray, shape (N, 2)
+        """
+        return self(times)
+
+    def phase(self, times: ArrayLike) -> Array:
+        """Phase in ``[0, 1)`` at ``times``, 0 at the start of a rise (also outside the cycles).
+
+        Returns
+        -------
+        ndarray
+            Same shape as ``times``.
+        """
+        return _cilia.trapezoid_phase(self.to_dict(), self._times(times)).reshape(np.shape(times))
+
+    def shape(self, times: ArrayLike) -> Array:
+        """Normalised wave in ``[0, 1]`` at ``times``: 0 at rest, 1 holding, 0 outside the cycles.
+
+        Returns
+        -------
+        ndarray
+            Same shape as ``times``.
+        """
+        return _cilia.trapezoid_level(self.to_dict(), self._times(times)).reshape(np.shape(times))
+
+    def switch_offsets(self) -> Array:
+        """Times within a period (s after a rise starts) where the valves switch.
+
+        Returns
+        -------
+        ndarray, shape (4,)
+            Start of rise, of hold, of fall and of rest: ``[0, r, r + h, r + h + f] * period``;
+            a zero-length phase repeats a time.
+        """
+        return np.array(_cilia.trapezoid_switch_offsets(self.to_dict()))
+
+    def switch_times(self, start: float, stop: float) -> Array:
+        """All valve switching times in ``[start, stop)`` (s), strictly increasing.
+
+        Every driven cycle switches at its :meth:`switch_offsets`; a zero-length phase gives one
+        time, not two.
+
+        Raises
+        ------
+        ValueError
+            Unless ``start`` and ``stop`` are finite with ``start <= stop``.
+        """
+        return _cilia.trapezoid_switch_times(self.to_dict(), float(start), float(stop))
+
+    def shifted(self, delay: float) -> Trapezoid:
+        """The same wave with its first rise at ``delay`` (s)."""
+        return dataclasses.replace(self, delay=float(delay))
 
 
 class Controller:

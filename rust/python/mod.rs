@@ -32,6 +32,10 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulation::simulate_external, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::metrics, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_sample, m)?)?;
+    m.add_function(wrap_pyfunction!(simulation::trapezoid_level, m)?)?;
+    m.add_function(wrap_pyfunction!(simulation::trapezoid_phase, m)?)?;
+    m.add_function(wrap_pyfunction!(simulation::trapezoid_switch_offsets, m)?)?;
+    m.add_function(wrap_pyfunction!(simulation::trapezoid_switch_times, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

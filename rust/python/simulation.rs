@@ -94,6 +94,20 @@ fn number<'py>(d: &Bound<'py, PyDict>, key: &str, what: &str) -> PyResult<f64> {
         .map_err(|_| value_error(format!("{what} '{key}' must be a number")))
 }
 
+/// The optional "cycles" key: missing or None for an endless wave, else an integer >= 1.
+fn cycles_from_dict(d: &Bound<'_, PyDict>) -> PyResult<Option<u32>> {
+    match d.get_item("cycles")? {
+        None => Ok(None),
+        Some(v) if v.is_none() => Ok(None),
+        Some(v) => match v.extract::<u32>() {
+            Ok(n) if n >= 1 => Ok(Some(n)),
+            _ => Err(value_error(format!(
+                "trapezoid cycles must be None or an integer >= 1, got {v}"
+            ))),
+        },
+    }
+}
+
 fn wave_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrapezoidWave> {
     let pair = |k: &str| -> PyResult<[f64; 2]> {
         d.get_item(k)?
@@ -113,6 +127,7 @@ fn wave_from_dict(d: &Bound<'_, PyDict>) -> PyResult<TrapezoidWave> {
         hold: number(d, "hold", "trapezoid")?,
         fall: number(d, "fall", "trapezoid")?,
         delay: number(d, "delay", "trapezoid")?,
+        cycles: cycles_from_dict(d)?,
     };
     w.validate().map_err(|e| value_error(e.to_string()))?;
     Ok(w)
@@ -680,4 +695,59 @@ pub fn trapezoid_sample<'py>(
     let w = wave_from_dict(trapezoid)?;
     let t = super::convert::finite_vector(&t, "t")?;
     Ok(Array2::from_shape_fn((t.len(), 2), |(i, j)| w.sample(t[i])[j]).into_pyarray(py))
+}
+
+/// The trapezoid's normalized wave in `[0, 1]` at times `t` (`TrapezoidWave::level`), `(T,)`.
+#[pyfunction]
+pub fn trapezoid_level<'py>(
+    py: Python<'py>,
+    trapezoid: &Bound<'py, PyDict>,
+    t: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    let w = wave_from_dict(trapezoid)?;
+    let t = super::convert::finite_vector(&t, "t")?;
+    Ok(t.iter()
+        .map(|&t| w.level(t))
+        .collect::<Array1<f64>>()
+        .into_pyarray(py))
+}
+
+/// The trapezoid's phase in `[0, 1)` at times `t`, 0 at a rise start, `(T,)`.
+#[pyfunction]
+pub fn trapezoid_phase<'py>(
+    py: Python<'py>,
+    trapezoid: &Bound<'py, PyDict>,
+    t: PyReadonlyArray1<'py, f64>,
+) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    let w = wave_from_dict(trapezoid)?;
+    let t = super::convert::finite_vector(&t, "t")?;
+    Ok(t.iter()
+        .map(|&t| w.phase(t))
+        .collect::<Array1<f64>>()
+        .into_pyarray(py))
+}
+
+/// The four switch offsets within a period (s): start of rise, hold, fall and rest.
+#[pyfunction]
+pub fn trapezoid_switch_offsets(trapezoid: &Bound<'_, PyDict>) -> PyResult<[f64; 4]> {
+    Ok(wave_from_dict(trapezoid)?.switch_offsets())
+}
+
+/// All valve switching times in `[start, stop)` (s), strictly increasing.
+#[pyfunction]
+pub fn trapezoid_switch_times<'py>(
+    py: Python<'py>,
+    trapezoid: &Bound<'py, PyDict>,
+    start: f64,
+    stop: f64,
+) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+    let w = wave_from_dict(trapezoid)?;
+    if !(start.is_finite() && stop.is_finite() && start <= stop) {
+        return Err(value_error(format!(
+            "need finite start <= stop, got start={start}, stop={stop}"
+        )));
+    }
+    Ok(w.switch_times(start, stop)
+        .collect::<Array1<f64>>()
+        .into_pyarray(py))
 }

@@ -69,6 +69,16 @@ def test_simulation_arguments_are_checked(params):
         cilia.Trapezoid(rise=-0.1)
     with pytest.raises(ValueError, match="rise \\+ hold \\+ fall"):
         cilia.Trapezoid(hold=0.95)
+    for cycles in (0, -1, 2.5, True, 2**40):
+        with pytest.raises(ValueError, match="cycles must be None or an integer >= 1"):
+            cilia.Trapezoid(cycles=cycles)
+    with pytest.raises(ValueError, match="cycles"):
+        _cilia.trapezoid_sample({**w.to_dict(), "cycles": "two"}, np.zeros(1))
+    assert cilia.Trapezoid(cycles=3.0).cycles == 3
+    with pytest.raises(ValueError, match="finite start <= stop"):
+        w.switch_times(1.0, 0.0)
+    with pytest.raises(ValueError, match="finite start <= stop"):
+        w.switch_times(0.0, float("inf"))
 
 
 def test_controller_arguments_are_checked(params):

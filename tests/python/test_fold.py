@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cilia import cli_video, fold, render, sync
+import cilia
+from cilia import cli_video, fold, render
 
 PERIOD = 8.0
 FPS = 25.0
@@ -34,7 +35,7 @@ DELAY = 0.37
 LENGTHS = np.array([3e-3, 5e-3])
 TAU = np.array([0.08, 0.04])
 PEAK = 1.92 / LENGTHS
-SCHEDULE = sync.TrapezoidSchedule(delay=DELAY)
+SCHEDULE = cilia.Trapezoid(delay=DELAY)
 
 
 def true_cycle(times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -348,7 +348,7 @@ def test_fixed_parameters(clean_data):
 def test_row_weights(clean_data, clean_report):
     # Leaving out the frames next to the valve switches (where q'' jumps) changes the fit
     # but it still recovers the stiffness ratios.
-    switches = WAVE.switch_times(CYCLES * PERIOD)
+    switches = WAVE.switch_times(0.0, CYCLES * PERIOD)
     distance = np.min(np.abs(clean_data.time[:, None] - switches[None, :]), axis=1)
     weights = (distance > 0.1).astype(float)
     report = idf.identify(clean_data, DEFAULT, weights=weights, validate=False)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_trapezoid
 
+import cilia
 from cilia import pcc, render, sync
 
 LENGTHS = (3e-3, 5e-3)
@@ -139,7 +140,7 @@ def test_scene_rejects_bad_values():
 
 
 def test_realistic_trajectory_follows_a_lagged_trapezoid():
-    schedule = sync.TrapezoidSchedule(delay=0.5)
+    schedule = cilia.Trapezoid(delay=0.5)
     t = np.arange(0.0, 16.0, 0.01)
     q = render.realistic_trajectory(t, schedule)
     peak = np.array([1.92 / LENGTHS[0], 1.92 / LENGTHS[1]])
@@ -186,7 +187,7 @@ def test_render_video_writes_a_readable_file(tmp_path, suffix):
 
 def test_click_audio_beside_and_inside_the_video(tmp_path):
     scene = render.Scene(size=(64, 48), scale=3e3)
-    schedule = sync.TrapezoidSchedule(delay=0.37)
+    schedule = cilia.Trapezoid(delay=0.37)
     q = np.zeros((250, 2))
     beside = render.render_video(tmp_path / "a.mp4", q, scene=scene, schedule=schedule, audio="wav")
     assert beside.audio_path == tmp_path / "a.mp4.wav"

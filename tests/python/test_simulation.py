@@ -104,6 +104,32 @@ def test_batch_equals_single_runs(params, design_start):
     )
 
 
+def test_a_finite_trapezoid_drives_only_its_cycles(params):
+    endless = cilia.Trapezoid(period=0.1, delay=0.02)
+    finite = cilia.Trapezoid(period=0.1, delay=0.02, cycles=2)
+    kw = {"duration": 0.4, "dt": 5e-5, "record_period": 1e-3}
+    a = cilia.simulate(params, pressure=endless, **kw)
+    b = cilia.simulate(params, pressure=finite, **kw)
+    t = a.time
+    driving = (t >= 0.02) & (t < 0.22)
+    np.testing.assert_array_equal(b.pressure[driving], a.pressure[driving])
+    assert np.all(b.pressure[~driving] == 0.0)
+    # Same input up to the end of the second cycle, so the same motion; afterwards the
+    # undriven cilium relaxes toward straight while the endless wave bends it again.
+    np.testing.assert_allclose(b.q[t <= 0.22], a.q[t <= 0.22], rtol=0, atol=1e-9)
+    after = np.linalg.norm(b.q[t >= 0.22], axis=1)
+    assert np.all(np.diff(after) < 0.0)
+    k = int(np.argmin(np.abs(t - 0.3)))
+    assert np.linalg.norm(a.q[k]) > 3 * np.linalg.norm(b.q[k])
+    # The sampling helpers are the core's wave: pressure = baseline + amplitude * shape.
+    times = np.linspace(-0.1, 0.5, 601)
+    expected = np.outer(finite.shape(times), finite.amplitude)
+    np.testing.assert_array_equal(finite.pressures(times), expected)
+    np.testing.assert_array_equal(finite.phase(times), endless.phase(times))
+    assert finite.shape(times).max() == 1.0
+    assert np.all(finite.shape(times)[(times < 0.02) | (times >= 0.22)] == 0.0)
+
+
 class PythonPlant:
     """An external plant: the same model integrated by RK4 in Python."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import cilia
 from cilia import render, sync
 
 FPS = 25.0
@@ -14,7 +15,7 @@ FRAME = 1.0 / FPS
 def test_schedule_values_match_the_paper_wave():
     # The Rust core's TrapezoidWave::paper(8.0) doctest: 60 kPa half-way up the 0.8-s ramp,
     # 140 kPa holding, nothing at rest.
-    schedule = sync.TrapezoidSchedule()
+    schedule = cilia.Trapezoid()
     p = schedule.pressures(np.array([0.4, 2.0, 7.0, 4.4]))
     assert p[0, 0] == pytest.approx(60e3)
     assert p[1, 1] == pytest.approx(140e3)
@@ -24,26 +25,26 @@ def test_schedule_values_match_the_paper_wave():
 
 
 def test_schedule_delay_cycles_and_switch_times():
-    schedule = sync.TrapezoidSchedule(period=8.0, delay=1.0, cycles=2)
+    schedule = cilia.Trapezoid(period=8.0, delay=1.0, cycles=2)
     assert schedule.switch_times(0.0, 100.0) == pytest.approx(
         [1.0, 1.8, 5.0, 5.8, 9.0, 9.8, 13.0, 13.8]
     )
     # Before the first and after the last cycle the valves rest.
     assert schedule.shape(np.array([0.5, 3.0, 11.0, 20.0])) == pytest.approx([0, 1, 1, 0])
-    endless = sync.TrapezoidSchedule(delay=1.0)
+    endless = cilia.Trapezoid(delay=1.0)
     assert endless.switch_times(-8.0, 0.0) == pytest.approx([-7.0, -6.2, -3.0, -2.2])
     assert endless.phase(np.array([1.0, 5.0, 9.0])) == pytest.approx([0.0, 0.5, 0.0])
 
 
 def test_schedule_rejects_bad_values():
     with pytest.raises(ValueError, match=r"period must be finite and > 0"):
-        sync.TrapezoidSchedule(period=0.0)
+        cilia.Trapezoid(period=0.0)
     with pytest.raises(ValueError, match=r"rise \+ hold \+ fall must be <= 1"):
-        sync.TrapezoidSchedule(rise=0.5, hold=0.5, fall=0.1)
+        cilia.Trapezoid(rise=0.5, hold=0.5, fall=0.1)
     with pytest.raises(ValueError, match="hold must be a fraction"):
-        sync.TrapezoidSchedule(hold=-0.1)
+        cilia.Trapezoid(hold=-0.1)
     with pytest.raises(ValueError, match="cycles must be None or an integer >= 1"):
-        sync.TrapezoidSchedule(cycles=0)
+        cilia.Trapezoid(cycles=0)
 
 
 def test_detect_clicks_finds_onsets_to_a_millisecond():
@@ -69,7 +70,7 @@ def test_click_sync_from_the_videos_own_audio_recovers_the_offset(tmp_path):
     # The acceptance check: a known offset of the schedule in video time, clicks muxed into
     # the video container, recovered to within one frame (1/25 s). In fact to ~1 ms.
     offset = 1.234
-    schedule = sync.TrapezoidSchedule(delay=offset, cycles=3)
+    schedule = cilia.Trapezoid(delay=offset, cycles=3)
     frames = round(26.0 * FPS)
     q = render.realistic_trajectory(np.arange(frames) / FPS, schedule)
     scene = render.Scene(size=(96, 72), scale=5e3)
@@ -79,7 +80,7 @@ def test_click_sync_from_the_videos_own_audio_recovers_the_offset(tmp_path):
     samples, rate = sync.read_audio(result.path)
     clicks = sync.detect_clicks(samples, rate)
     assert clicks.size == 12
-    fit = sync.fit_offset(clicks, sync.TrapezoidSchedule())
+    fit = sync.fit_offset(clicks, cilia.Trapezoid())
     assert abs(fit.offset - offset) < FRAME
     assert abs(fit.offset - offset) < 2e-3
     assert fit.matched.all()
@@ -90,7 +91,7 @@ def test_click_sync_from_the_videos_own_audio_recovers_the_offset(tmp_path):
 
 def test_click_sync_from_a_wav_with_spurious_and_missing_clicks(tmp_path):
     offset = 0.52
-    schedule = sync.TrapezoidSchedule(delay=offset, cycles=4)
+    schedule = cilia.Trapezoid(delay=offset, cycles=4)
     clicks = schedule.switch_times(0.0, 40.0)
     clicks = np.delete(clicks, [3, 9])  # two valve clicks not heard
     heard = np.sort(np.concatenate([clicks, [2.345, 17.9]]))  # two knocks that are no valve
@@ -99,7 +100,7 @@ def test_click_sync_from_a_wav_with_spurious_and_missing_clicks(tmp_path):
     samples, rate = sync.read_audio(path)
     found = sync.detect_clicks(samples, rate)
     assert found.size == heard.size
-    fit = sync.fit_offset(found, sync.TrapezoidSchedule())
+    fit = sync.fit_offset(found, cilia.Trapezoid())
     assert abs(fit.offset - offset) < 2e-3
     assert fit.matched.sum() == clicks.size
 
@@ -108,27 +109,25 @@ def test_half_period_ambiguity_is_resolved_by_the_curvatures():
     # The video starts during a hold: its first click closes the valve (start of the fall),
     # so "the first click opens the valve" picks the wrong half period, 4 s off. The bending
     # measured in the video tells which half is which.
-    truth = sync.TrapezoidSchedule(delay=-2.0)  # rise 2 s before the video starts
+    truth = cilia.Trapezoid(delay=-2.0)  # rise 2 s before the video starts
     clicks = truth.switch_times(0.0, 30.0)
     assert clicks[0] == pytest.approx(2.0)  # a fall
-    guessed = sync.fit_offset(clicks, sync.TrapezoidSchedule())
+    guessed = sync.fit_offset(clicks, cilia.Trapezoid())
     assert guessed.ambiguous
     assert abs((guessed.offset - truth.delay) % 8.0 - 4.0) < 1e-6  # the wrong half period
     times = np.arange(0.0, 30.0, FRAME)
     # Curvatures of the cilium already bent at t = 0: simulate from rest 8 s earlier.
     q = render.realistic_trajectory(times + 8.0, truth.shifted(6.0))
-    resolved = sync.fit_offset(
-        clicks, sync.TrapezoidSchedule(), curvature_times=times, curvatures=q
-    )
+    resolved = sync.fit_offset(clicks, cilia.Trapezoid(), curvature_times=times, curvatures=q)
     assert resolved.offset == pytest.approx(-2.0, abs=1e-6)
     assert resolved.schedule.pressures(np.array([1.0]))[0] == pytest.approx([120e3, 140e3])
 
 
 def test_fit_offset_rejects_bad_input():
     with pytest.raises(ValueError, match="at least two click times"):
-        sync.fit_offset([1.0], sync.TrapezoidSchedule())
+        sync.fit_offset([1.0], cilia.Trapezoid())
     with pytest.raises(ValueError, match=r"tolerance must be in \(0, 0.4\)"):
-        sync.fit_offset([1.0, 2.0], sync.TrapezoidSchedule(), tolerance=0.5)
+        sync.fit_offset([1.0, 2.0], cilia.Trapezoid(), tolerance=0.5)
 
 
 def test_read_audio_errors(tmp_path):

@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cilia import cli_video, figures_video, pcc, render, sync, video
+import cilia
+from cilia import cli_video, figures_video, pcc, render, video
 
 FPS = 25.0
 LENGTHS = (3e-3, 5e-3)
@@ -27,7 +28,7 @@ DELAY = 0.37
 
 
 def trajectory(frames: int, bending: float = 1.92) -> np.ndarray:
-    schedule = sync.TrapezoidSchedule(delay=DELAY)
+    schedule = cilia.Trapezoid(delay=DELAY)
     return render.realistic_trajectory(
         np.arange(frames) / FPS, schedule, bending=(bending, bending)
     )
@@ -49,7 +50,7 @@ def six_cycles(tmp_path_factory):
     """The acceptance video: 1200 frames, 640x480, noise 4 grey levels, blur 1 px, vignette."""
     path = tmp_path_factory.mktemp("video") / "six_cycles.mp4"
     q = trajectory(1200)
-    schedule = sync.TrapezoidSchedule(delay=DELAY)
+    schedule = cilia.Trapezoid(delay=DELAY)
     result = render.render_video(path, q, fps=FPS, schedule=schedule, audio="wav", seed=11)
     return result
 
@@ -392,7 +393,7 @@ def test_overlay_and_curvature_figures(tmp_path):
         summary=video.ExtractionSummary(),
     )
     curves = figures_video.plot_curvatures(
-        result, tmp_path / "c.png", schedule=sync.TrapezoidSchedule(delay=DELAY)
+        result, tmp_path / "c.png", schedule=cilia.Trapezoid(delay=DELAY)
     )
     assert curves.stat().st_size > 20_000
 
