@@ -35,6 +35,19 @@ pub struct ControlOutput {
     pub reference: Option<ReferenceSample>,
 }
 
+impl ControlOutput {
+    /// The output of an open-loop input: the pressure as given, no reference, no saturation.
+    #[inline]
+    pub fn open_loop(pressure: Vector2<f64>) -> Self {
+        Self {
+            pressure,
+            unsaturated: pressure,
+            saturated: [false; 2],
+            reference: None,
+        }
+    }
+}
+
 /// Why a controller update failed. Nothing is commanded on error: the caller keeps the last
 /// safe pressure.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -126,13 +139,7 @@ impl Controller for TrapezoidWave {
         _: &Vector2<f64>,
         _: &Vector2<f64>,
     ) -> Result<ControlOutput, ControlError> {
-        let p = self.sample(t);
-        Ok(ControlOutput {
-            pressure: p,
-            unsaturated: p,
-            saturated: [false; 2],
-            reference: None,
-        })
+        Ok(ControlOutput::open_loop(self.sample(t)))
     }
 }
 

@@ -131,12 +131,6 @@ impl Controller for PressureSchedule {
         _: &Vector2<f64>,
         _: &Vector2<f64>,
     ) -> Result<ControlOutput, ControlError> {
-        let p = self.sample(t);
-        Ok(ControlOutput {
-            pressure: p,
-            unsaturated: p,
-            saturated: [false; 2],
-            reference: None,
-        })
+        Ok(ControlOutput::open_loop(self.sample(t)))
     }
 }

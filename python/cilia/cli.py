@@ -17,6 +17,7 @@ from rich.table import Table
 
 import cilia
 from cilia._io import atomic_open
+from cilia.cli_args import positive as _positive
 
 app = typer.Typer(
     name="cilia",
@@ -43,14 +44,6 @@ class Timing(str, Enum):
     auto = "auto"
     sampled = "sampled"
     continuous = "continuous"
-
-
-def _positive(value: float, name: str, unit: str) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise typer.BadParameter(
-            f"must be a finite number > 0 ({unit}), got {value}", param_hint=name
-        )
-    return value
 
 
 def _load_params(path: Path | None, name: str) -> cilia.CiliumParams:

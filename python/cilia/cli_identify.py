@@ -32,6 +32,7 @@ from rich.table import Table
 
 from cilia import identify as identification
 from cilia import video
+from cilia.cli_args import numbers
 from cilia.params import CiliumParams
 from cilia.simulation import Trapezoid
 
@@ -70,13 +71,8 @@ class Derivatives(str, Enum):
 
 
 def _pair(text: str, name: str, what: str) -> tuple[float, float]:
-    parts = [p for p in text.split(",") if p.strip()]
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 2 or not all(math.isfinite(v) for v in values):
-        raise typer.BadParameter(f"must be {what}, got {text!r}", param_hint=name)
+    values = numbers(text, 2, name, what)
+    assert values is not None
     return (values[0], values[1])
 
 

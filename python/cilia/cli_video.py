@@ -21,6 +21,8 @@ import typer
 from cilia import fold as folding
 from cilia import render as rendering
 from cilia import video
+from cilia.cli_args import numbers as _numbers
+from cilia.cli_args import positive as _positive
 from cilia.simulation import Trapezoid
 
 __all__ = ["app", "extract", "fold", "render"]
@@ -51,24 +53,6 @@ class Audio(str, Enum):
     none = "none"
     wav = "wav"
     mux = "mux"
-
-
-def _numbers(text: str | None, count: int, name: str, what: str) -> tuple[float, ...] | None:
-    if text is None:
-        return None
-    parts = [p for p in text.replace("x", ",").split(",") if p.strip()]
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        values = ()
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise typer.BadParameter(f"must be {what}, got {text!r}", param_hint=name)
-    return values
-
-
-def _positive(value: float | None, name: str, unit: str) -> None:
-    if value is not None and not (math.isfinite(value) and value > 0.0):
-        raise typer.BadParameter(f"must be finite and > 0 ({unit}), got {value!r}", param_hint=name)
 
 
 def _lengths(text: str) -> tuple[float, float]:

@@ -69,9 +69,8 @@ def tip_paths(
     return fig if fig is not None else ax.figure
 
 
-def curvatures(result: SimulationResult, title: str = "Curvatures and pressures") -> Figure:
-    """Curvatures (and the reference ``q̄`` for closed loops) and pressures over time (Fig. 4)."""
-    fig, (ax_q, ax_p) = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+def _curvature_axes(result: SimulationResult, ax_q, ax_p) -> None:
+    """Curvatures (with ``q̄`` for closed loops) on ``ax_q``, pressures on ``ax_p``."""
     for i, color in enumerate(("C0", "C1")):
         ax_q.plot(result.time, result.q[:, i], color=color, lw=1.2, label=f"q{i + 1}")
         if result.q_ref is not None:
@@ -86,6 +85,12 @@ def curvatures(result: SimulationResult, title: str = "Curvatures and pressures"
     ax_p.set_xlabel("time (s)")
     ax_p.legend(fontsize=8, ncol=2)
     ax_p.grid(alpha=0.3)
+
+
+def curvatures(result: SimulationResult, title: str = "Curvatures and pressures") -> Figure:
+    """Curvatures (and the reference ``q̄`` for closed loops) and pressures over time (Fig. 4)."""
+    fig, (ax_q, ax_p) = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
+    _curvature_axes(result, ax_q, ax_p)
     fig.suptitle(title, fontsize=10)
     return fig
 
@@ -101,19 +106,7 @@ def run_summary(
     tip_paths([(label, result)], desired, ax=ax_tip, title="Tip path, last cycle")
     ax_q = fig.add_subplot(grid[0, 1])
     ax_p = fig.add_subplot(grid[1, 1], sharex=ax_q)
-    for i, color in enumerate(("C0", "C1")):
-        ax_q.plot(result.time, result.q[:, i], color=color, lw=1.2, label=f"q{i + 1}")
-        if result.q_ref is not None:
-            ax_q.plot(
-                result.time, result.q_ref[:, i], color=color, ls="--", lw=1.0, label=f"q̄{i + 1}"
-            )
-        ax_p.plot(result.time, result.pressure[:, i] / 1e3, color=color, lw=1.2, label=f"P{i + 1}")
-    ax_q.set_ylabel("curvature (1/m)")
-    ax_q.legend(fontsize=8, ncol=4)
-    ax_q.grid(alpha=0.3)
-    ax_p.set_ylabel("pressure (kPa)")
-    ax_p.set_xlabel("time (s)")
-    ax_p.grid(alpha=0.3)
+    _curvature_axes(result, ax_q, ax_p)
     if title:
         fig.suptitle(title, fontsize=11)
     return fig
