@@ -402,16 +402,21 @@ pub fn simulate_observed<C: Controller>(
         // memory that moves forward with the stage times (t + h/2 twice, then t + h), so the
         // reference is computed twice per step, not at every stage; the copy becomes the
         // memory once the step succeeds.
-        let mut working = state.clone();
+        let continuous = cfg.control == ControlTiming::Continuous;
+        let mut working = if continuous {
+            Some(state.clone())
+        } else {
+            None
+        };
         let t_next = k as f64 * cfg.dt;
         let stepped = rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
             // The last stage is at the step's end: use the same time as the commit below, so
             // that rounding in t_prev + dt can never make time run backwards.
             let ts = if stage == 3 { t_next } else { ts };
-            let cmd = match cfg.control {
-                ControlTiming::Continuous if stage > 0 => {
+            let cmd = match working.as_mut() {
+                Some(memory) if stage > 0 => {
                     controller
-                        .update(&mut working, ts, &e.x.q, &e.x.qd)
+                        .update(memory, ts, &e.x.q, &e.x.qd)
                         .map_err(|err| StepError::Control(ts, err))?
                         .pressure
                 }
@@ -443,8 +448,8 @@ pub fn simulate_observed<C: Controller>(
             }
         };
         ext = next;
-        if cfg.control == ControlTiming::Continuous {
-            state = working;
+        if let Some(memory) = working {
+            state = memory;
         }
         let t = t_next;
         let due = match cfg.control {
