@@ -223,11 +223,9 @@ pub struct TrackingState {
     pub reference: ClikState,
     /// Integral of `q̄ − q` (for the PID law).
     pub integral: Vector2<f64>,
-    /// Time of the last update.
-    pub t: f64,
-    /// Saturation at the last update (for anti-windup).
-    pub saturated: [bool; 2],
-    /// Sign of the last unsaturated-minus-saturated pressure (for anti-windup).
+    /// Sign of the last update's unsaturated-minus-saturated pressure per segment: 0 when the
+    /// valve was within its limits (for anti-windup). The last update's time is the
+    /// reference's, `reference.t`.
     pub saturation_sign: [f64; 2],
 }
 
@@ -276,7 +274,7 @@ impl<P: TipPath> TrackingController<P> {
                 for i in 0..2 {
                     // Conditional integration: hold the integral while it would push further
                     // into the limit that is already active.
-                    let winding = state.saturated[i] && e[i] * state.saturation_sign[i] > 0.0;
+                    let winding = e[i] * state.saturation_sign[i] > 0.0;
                     if !winding {
                         integral[i] += e[i] * dt;
                     }
@@ -324,8 +322,6 @@ impl<P: TipPath> Controller for TrackingController<P> {
         Ok(TrackingState {
             reference,
             integral: Vector2::zeros(),
-            t,
-            saturated: [false; 2],
             saturation_sign: [0.0; 2],
         })
     }
@@ -349,7 +345,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             &mut reference,
             t,
         )?;
-        let dt = t - state.t;
+        let dt = t - state.reference.t;
         let (unsaturated, integral) = self.law_pressure(state, dt, &r, q, qd);
         if !finite2(&unsaturated) {
             return Err(ControlError::NonFinitePressure);
@@ -358,8 +354,6 @@ impl<P: TipPath> Controller for TrackingController<P> {
         // Commit the new memory only once everything succeeded.
         state.reference = reference;
         state.integral = integral;
-        state.t = t;
-        state.saturated = saturated;
         for i in 0..2 {
             state.saturation_sign[i] = if unsaturated[i] > pressure[i] {
                 1.0

@@ -43,32 +43,6 @@ pub fn ln(x: f64) -> f64 {
     }
 }
 
-/// `e^x`.
-#[inline]
-pub fn exp(x: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        x.exp()
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::exp(x)
-    }
-}
-
-/// `atan2(y, x)`.
-#[inline]
-pub fn atan2(y: f64, x: f64) -> f64 {
-    #[cfg(feature = "std")]
-    {
-        y.atan2(x)
-    }
-    #[cfg(not(feature = "std"))]
-    {
-        libm::atan2(y, x)
-    }
-}
-
 /// `hypot(x, y)` without overflow.
 #[inline]
 pub fn hypot(x: f64, y: f64) -> f64 {

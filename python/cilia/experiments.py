@@ -319,11 +319,6 @@ def _batch(
     )
 
 
-def with_fields(case_rows: list[dict[str, Any]], **extra: Any) -> list[dict[str, Any]]:
-    """Rows with extra constant columns."""
-    return [{**r, **extra} for r in case_rows]
-
-
 __all__ = [
     "CONTROL_PERIOD",
     "DT",

@@ -1,5 +1,5 @@
-"""Figures of simulation runs: tip paths (the paper's Fig. 5), curvatures and pressures over
-time (Fig. 4), saved atomically as PNG/SVG. Matplotlib with the non-interactive Agg backend."""
+"""Figures of simulation runs: tip paths (the paper's Fig. 5) and curvatures and pressures over
+time, saved atomically as PNG/SVG. Matplotlib with the non-interactive Agg backend."""
 
 from __future__ import annotations
 
@@ -85,14 +85,6 @@ def _curvature_axes(result: SimulationResult, ax_q, ax_p) -> None:
     ax_p.set_xlabel("time (s)")
     ax_p.legend(fontsize=8, ncol=2)
     ax_p.grid(alpha=0.3)
-
-
-def curvatures(result: SimulationResult, title: str = "Curvatures and pressures") -> Figure:
-    """Curvatures (and the reference ``q̄`` for closed loops) and pressures over time (Fig. 4)."""
-    fig, (ax_q, ax_p) = plt.subplots(2, 1, figsize=(7.0, 5.0), sharex=True)
-    _curvature_axes(result, ax_q, ax_p)
-    fig.suptitle(title, fontsize=10)
-    return fig
 
 
 def run_summary(

@@ -665,10 +665,8 @@ pub fn metrics<'py>(
     let samples = (0..n)
         .map(|i| {
             let command = ControlOutput {
-                pressure: pr[i],
-                unsaturated: pr[i],
                 saturated: [sat[[i, 0]], sat[[i, 1]]],
-                reference: None,
+                ..ControlOutput::open_loop(pr[i])
             };
             Sample {
                 t: t[i],
