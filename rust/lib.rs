@@ -47,6 +47,7 @@
 pub mod control;
 pub mod drag;
 pub mod dynamics;
+pub mod estimator;
 pub mod integrate;
 pub mod kernels;
 pub mod kinematics;
@@ -68,6 +69,7 @@ mod python;
 pub use control::{
     ControlError, ControlOutput, Controller, PressureLaw, TrackingController, TrackingState,
 };
+pub use estimator::{Estimate, Estimator, EstimatorError, EstimatorState};
 pub use params::{CiliumParams, DampingModel, ParamError};
 pub use pressure::TrapezoidWave;
 pub use trajectory::{TipLoop, TipPath};

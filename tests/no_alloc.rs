@@ -124,6 +124,29 @@ fn main() {
         assert!(clik_advance(&plant.length, &cfg, &path, &mut st, 0.0).is_err());
         assert!(forward_dynamics(&plant, &Vector2::new(f64::NAN, 0.0), &qd, &qd).is_err());
     });
+    let estimator = cilia::Estimator {
+        valve_time_constant: 0.01,
+        ..cilia::Estimator::new(full)
+    };
+    let mut est = estimator
+        .start(0.0, &Vector2::new(300.0, 100.0), &Vector2::zeros())
+        .unwrap();
+    count(
+        "estimator: predictions, delayed corrections, error paths",
+        || {
+            for k in 1..2000 {
+                let t = k as f64 * 1e-3;
+                // A 25-fps camera, one frame late: every 40th update fuses a 40-ms-old frame.
+                let m = (k % 40 == 0).then(|| (t - 0.04, Vector2::new(300.0, 100.0)));
+                sink += estimator.update(&mut est, t, m).unwrap().qd[0];
+                estimator.command(&mut est, &Vector2::new(5e4, 6e4));
+            }
+            assert!(estimator.update(&mut est, 0.0, None).is_err());
+            assert!(estimator
+                .update(&mut est, 2.0, Some((0.0, Vector2::zeros())))
+                .is_err());
+        },
+    );
     assert!(sink.is_finite());
     println!("no allocation on the per-step path");
 }

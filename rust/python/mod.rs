@@ -5,6 +5,7 @@
 
 mod controller;
 mod convert;
+mod estimator;
 mod model;
 mod paths;
 mod simulation;
@@ -23,13 +24,13 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::Model>()?;
     m.add_class::<paths::PyTipLoop>()?;
     m.add_class::<controller::PyController>()?;
+    m.add_class::<estimator::PyEstimator>()?;
     m.add_function(wrap_pyfunction!(convert::nominal_params, m)?)?;
     m.add_function(wrap_pyfunction!(convert::validate_params, m)?)?;
     m.add_function(wrap_pyfunction!(convert::fit_diagonal_damping, m)?)?;
     m.add_function(wrap_pyfunction!(convert::slender_body_coefficient, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::simulate_batch, m)?)?;
-    m.add_function(wrap_pyfunction!(simulation::simulate_external, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::metrics, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_sample, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_level, m)?)?;
