@@ -144,10 +144,103 @@ class CiliumParams:
 
         The default is an assumption (the paper does not give its cilium's dimensions); the
         TOML file states how each number was chosen (DESIGN.md §9).
+
+        Overriding ``length`` rescales consistently: masses, added masses, inertias, stiffness,
+        area factors, drag and damping are recomputed by :meth:`from_geometry` from the default
+        cilium's cross-section, materials and cavity (``CiliumGeometry()`` with that length),
+        instead of keeping the 3/5-mm cilium's values. Other overrides replace fields as given.
         """
+        if "length" in overrides:
+            from cilia.geometry import CiliumGeometry
+
+            geometry = CiliumGeometry(length=overrides.pop("length"))
+            base = cls.from_geometry(
+                geometry,
+                damping_model=overrides.pop("damping_model", "diagonal"),
+                name=overrides.pop("name", "cilia default cilium (assumed), rescaled"),
+            )
+            return base.replace(**overrides) if overrides else base
         text = resources.files("cilia").joinpath("data/default_cilium.toml").read_text("utf-8")
         base = cls.from_dict(tomllib.loads(text))
         return base.replace(**overrides) if overrides else base
+
+    @classmethod
+    def from_geometry(
+        cls,
+        geometry: Any = None,
+        *,
+        damping_model: str = "diagonal",
+        name: str | None = None,
+    ) -> CiliumParams:
+        """The PCC model prior of a cilium from its geometry and materials.
+
+        From the same inputs as the Cosserat-rod plant (:class:`cilia.CiliumGeometry`), the
+        physically consistent lumped parameters (DESIGN.md §4-5, §9):
+
+        * ``mass_i = ρ_body π r² L_i``; ``added_mass_i = ρ_fluid π r² L_i`` (the fluid a
+          cylinder carries when it moves sideways: inertia without weight);
+        * ``inertia_i = (m_i + m_added,i) L_i²/12 + m_i r²/4`` about each arc's centre of mass;
+        * ``drag_coefficient = C_N`` of slender-body theory for the whole cilium
+          (:meth:`CiliumGeometry.drag_coefficients`);
+        * ``stiffness_i = E_i I L_i`` and ``area_i = m_i L_i`` (the uniform moment ``m_i P_i``
+          in curvature coordinates);
+        * ``damping``: the paper's diagonal polynomial (eq. 2) fitted to the diagonal of the
+          full drag matrix over ``|q_i| <= 1.5 a_i P_max,i / k_i``.
+
+        Parameters
+        ----------
+        geometry : CiliumGeometry, optional
+            Default: the shipped default cilium's geometry.
+        damping_model : {'diagonal', 'full_drag'}
+            Which damping the model uses.
+        name : str, optional
+            A label; default: the geometry's name.
+
+        Returns
+        -------
+        CiliumParams
+        """
+        from cilia.geometry import CiliumGeometry
+
+        g = CiliumGeometry() if geometry is None else geometry
+        if not isinstance(g, CiliumGeometry):
+            raise ValueError(f"geometry must be a cilia.CiliumGeometry, got {type(g).__name__}")
+        area = g.section_area
+        mass = tuple(g.body_density * area * length for length in g.length)
+        added = tuple(g.fluid_density * area * length for length in g.length)
+        inertia = tuple(
+            (mass[i] + added[i]) * g.length[i] ** 2 / 12.0 + mass[i] * g.radius**2 / 4.0
+            for i in range(2)
+        )
+        ei = g.bending_stiffness
+        stiffness = tuple(ei[i] * g.length[i] for i in range(2))
+        area_factor = tuple(g.area_moment[i] * g.length[i] for i in range(2))
+        drag = g.drag_coefficients()[0]
+        reach = [
+            1.5
+            * area_factor[i]
+            * max(abs(g.pressure_max[i]), abs(g.pressure_min[i]))
+            / stiffness[i]
+            for i in range(2)
+        ]
+        damping = _cilia.fit_diagonal_damping(list(g.length), drag, reach)
+        return cls(
+            length=g.length,
+            mass=mass,
+            added_mass=added,
+            inertia=inertia,
+            stiffness=stiffness,
+            area=area_factor,
+            damping=damping,
+            drag_coefficient=drag,
+            pressure_min=g.pressure_min,
+            pressure_max=g.pressure_max,
+            gravity=g.gravity,
+            body_density=g.body_density,
+            fluid_density=g.fluid_density,
+            damping_model=damping_model,
+            name=g.name if name is None else name,
+        )
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CiliumParams:
