@@ -60,6 +60,36 @@ class Model:
     def stable_step(
         self, q: Sequence[float], qd: Sequence[float], pressure: Sequence[float]
     ) -> dict[str, float | bool]: ...
+    def advance(
+        self,
+        state: Sequence[float],
+        pressure: Sequence[float],
+        duration: float,
+        dt: float,
+    ) -> tuple[float, float, float, float]: ...
+
+class Estimator:
+    """Model-based estimate of q and q' from delayed, camera-rate measurements."""
+
+    def __init__(
+        self,
+        model: ParamsDict,
+        *,
+        position_gain: float | Sequence[float] | None = None,
+        bias_gain: float | Sequence[float] | None = None,
+        max_step: float = 1e-3,
+        valve_time_constant: float = 0.0,
+    ) -> None: ...
+    def start(self, t: float, q: Any, pressure: Any = None) -> None: ...
+    def update(
+        self, t: float, measured_at: float | None = None, q: Any = None
+    ) -> tuple[float, float, float, float]: ...
+    def command(self, pressure: Any) -> None: ...
+    def command_values(self, p1: float, p2: float) -> None: ...
+    @property
+    def last(self) -> dict[str, Any] | None: ...
+    @property
+    def settings(self) -> dict[str, Any]: ...
 
 class TipLoop:
     """A closed desired tip loop traversed at a frequency (immutable)."""
@@ -160,14 +190,6 @@ def simulate_batch(
     x0: Sequence[float] | None = None,
     period: float | None = None,
 ) -> list[dict[str, Any]]: ...
-def simulate_external(
-    plant: Any,
-    controller: Controller,
-    duration: float,
-    control_period: float,
-    *,
-    record_every: int = 1,
-) -> dict[str, Any]: ...
 def metrics(
     time: F64,
     tip: F64,

@@ -41,7 +41,6 @@ __all__ = [
     "Trapezoid",
     "simulate",
     "simulate_batch",
-    "simulate_external",
 ]
 
 
@@ -326,6 +325,8 @@ _ARRAYS = (
     "qdd_ref",
     "tip_ref",
     "condition",
+    "q_measured",
+    "q_estimate",
 )
 
 
@@ -352,6 +353,9 @@ class SimulationResult:
         The reference (closed loop only): ``q̄, q̄', q̄''`` and the desired tip ``x̄``.
     condition : (T,) array or None
         Condition number of ``J_tip(q̄)``.
+    q_measured, q_estimate : (T, 2) arrays or None
+        External loops (:func:`cilia.simulate_external`): the measurement the controller
+        received at each update (NaN where none arrived) and the state estimate it used.
     metrics : Metrics
         Measures over the last full ``period``.
     period : float
@@ -373,6 +377,8 @@ class SimulationResult:
     condition: Array | None
     metrics: Metrics | None
     period: float
+    q_measured: Array | None = None
+    q_estimate: Array | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimulationResult:
@@ -655,36 +661,3 @@ def simulate_batch(
                 stack[i] = r[key]
         out[key] = stack.astype(bool) if template.dtype == bool else stack
     return out
-
-
-def simulate_external(
-    plant: Any,
-    controller: Controller,
-    *,
-    duration: float,
-    control_period: float,
-    record_period: float | None = None,
-) -> SimulationResult:
-    """Closes the loop on any plant object with ``reset() -> (q, qd)`` and
-    ``step(pressure, dt) -> (q, qd)``: another simulator, or a real rig.
-
-    The controller runs in Rust every ``control_period`` seconds and calls ``plant.step``
-    with the ``(2,)`` pressure array (Pa) to advance by ``control_period``.
-    """
-    if not isinstance(controller, Controller):
-        raise ValueError("controller must be a cilia.Controller")
-    record_every = _steps(record_period, control_period, "record_period")
-    try:
-        d = _cilia.simulate_external(
-            plant,
-            controller._inner,
-            float(duration),
-            float(control_period),
-            record_every=record_every,
-        )
-    except BaseException as e:
-        partial = getattr(e, "partial", None)
-        if isinstance(partial, dict):
-            e.partial = SimulationResult.from_dict(partial)  # type: ignore[attr-defined]
-        raise
-    return SimulationResult.from_dict(d)

@@ -61,6 +61,7 @@ __all__ = [
     "extract_frames",
     "fit_arc_with_pose",
     "fit_circle_hyper",
+    "fit_segments",
     "measure_frame",
     "read_curvatures",
 ]
@@ -534,6 +535,67 @@ def _arc_end(origin: NDArray[np.float64], angle: float, kappa: float, length: fl
     return end, angle + t
 
 
+def fit_segments(
+    xy: ArrayLike,
+    s: ArrayLike,
+    lengths: tuple[float, float],
+    settings: ExtractionSettings | None = None,
+    *,
+    tip_margin: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[int, int]]:
+    """Each segment's curvature from points of a centreline: the definition of ``q`` that every
+    measurement in cilia shares (video frames, the Cosserat-rod plant's camera).
+
+    Segment 1 is the centreline with ``base_margin <= s <= L1 - junction_gap``, segment 2 the
+    part with ``L1 + junction_gap <= s <= L1 + L2 - tip_margin``; each is fitted by
+    ``settings.method`` (``"pose"``: :func:`fit_arc_with_pose` from the base, then from the
+    fitted end pose of segment 1, optionally refined jointly; ``"hyper"``: free circles).
+
+    Parameters
+    ----------
+    xy : array_like, shape (N, 2)
+        Centreline points in the model frame (m): base at the origin, base tangent +y.
+    s : array_like, shape (N,)
+        Their arclengths from the base (m).
+    lengths : (float, float)
+        Segment lengths (m).
+    settings : ExtractionSettings, optional
+        Margins and the fit method; defaults when omitted.
+    tip_margin : float
+        Centreline within this arclength of the tip is not used (m).
+
+    Returns
+    -------
+    q, rms : ndarray, shape (2,)
+        Curvatures (1/m) and RMS residuals (m); NaN where a segment has fewer than
+        ``settings.min_points`` points.
+    counts : (int, int)
+        Points used per segment.
+    """
+    settings = settings or ExtractionSettings()
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    s = np.asarray(s, dtype=float).ravel()
+    length1, length2 = lengths
+    gap = settings.junction_gap
+    first = (s >= settings.base_margin) & (s <= length1 - gap)
+    second = (s >= length1 + gap) & (s <= length1 + length2 - tip_margin)
+    counts = (int(first.sum()), int(second.sum()))
+    q = np.full(2, math.nan)
+    rms = np.full(2, math.nan)
+    if min(counts) < settings.min_points:
+        return q, rms, counts
+    if settings.method == "pose":
+        q[0], rms[0] = fit_arc_with_pose(xy[first], (0.0, 0.0), 0.0)
+        end, angle = _arc_end(np.zeros(2), 0.0, q[0], length1)
+        q[1], rms[1] = fit_arc_with_pose(xy[second], end, angle)
+        if settings.joint and np.all(np.isfinite(q)):
+            q, rms = _fit_joint(xy[first], xy[second], q, length1)
+    else:
+        q[0], rms[0] = fit_circle_hyper(xy[first])
+        q[1], rms[1] = fit_circle_hyper(xy[second])
+    return q, rms, counts
+
+
 # ----------------------------------------------------------------------------------------------
 # Per-frame measurement
 
@@ -834,27 +896,12 @@ def measure_frame(
     if abs(length_ratio - 1.0) > settings.length_tolerance:
         flags |= FrameFlag.LENGTH
 
-    length1, length2 = calibration.lengths
     tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
-    gap = settings.junction_gap
     xy = calibration.to_model(centre)
-    first = (s >= settings.base_margin) & (s <= length1 - gap)
-    second = (s >= length1 + gap) & (s <= length1 + length2 - tip_margin)
-    counts = (int(first.sum()), int(second.sum()))
-    q = np.full(2, math.nan)
-    rms = np.full(2, math.nan)
+    q, rms, counts = fit_segments(xy, s, calibration.lengths, settings, tip_margin=tip_margin)
     if counts[0] < settings.min_points or counts[1] < settings.min_points:
         flags |= FrameFlag.FEW_POINTS
     elif not flags & _FATAL:
-        if settings.method == "pose":
-            q[0], rms[0] = fit_arc_with_pose(xy[first], (0.0, 0.0), 0.0)
-            end, angle = _arc_end(np.zeros(2), 0.0, q[0], length1)
-            q[1], rms[1] = fit_arc_with_pose(xy[second], end, angle)
-            if settings.joint and np.all(np.isfinite(q)):
-                q, rms = _fit_joint(xy[first], xy[second], q, length1)
-        else:
-            q[0], rms[0] = fit_circle_hyper(xy[first])
-            q[1], rms[1] = fit_circle_hyper(xy[second])
         limit = (
             0.05 * calibration.diameter if settings.max_residual is None else settings.max_residual
         )

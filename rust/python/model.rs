@@ -8,7 +8,7 @@ use crate::dynamics::{
     coriolis_from, damping_matrix, forward_dynamics, inverse_dynamics, kinetic_energy, mass_matrix,
     potential_energy,
 };
-use crate::integrate::{stable_step, State};
+use crate::integrate::{rk4_step, stable_step, State};
 use crate::kinematics::{centers_of_mass, point, tip};
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
@@ -356,5 +356,71 @@ impl Model {
         d.set_item("fastest_rate", limit.fastest_rate)?;
         d.set_item("has_growing_mode", limit.has_growing_mode)?;
         Ok(d)
+    }
+
+    /// Integrates the model over `duration` seconds from `state = (q1, q2, qd1, qd2)` with the
+    /// pressure held, in RK4 steps of at most `dt` (the last one shortened to land on
+    /// `duration`); returns the final state. A non-finite or exploded state is an error naming
+    /// the time, never a NaN result.
+    fn advance(
+        &self,
+        py: Python<'_>,
+        state: [f64; 4],
+        pressure: [f64; 2],
+        duration: f64,
+        dt: f64,
+    ) -> PyResult<(f64, f64, f64, f64)> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(value_error(format!(
+                "dt must be finite and > 0 (s), got {dt}"
+            )));
+        }
+        if !(duration.is_finite() && duration >= 0.0) {
+            return Err(value_error(format!(
+                "duration must be finite and >= 0 (s), got {duration}"
+            )));
+        }
+        let steps_f = (duration / dt).ceil();
+        if steps_f > 1e7 {
+            return Err(value_error(format!(
+                "duration / dt = {steps_f:.3e} steps: at most 1e7 per call"
+            )));
+        }
+        if !state.iter().chain(pressure.iter()).all(|v| v.is_finite()) {
+            return Err(value_error("state and pressure must be finite"));
+        }
+        let steps = steps_f as usize;
+        let p = Vector2::from(pressure);
+        let params = self.params;
+        let out = py.detach(|| {
+            let mut x = State {
+                q: Vector2::new(state[0], state[1]),
+                qd: Vector2::new(state[2], state[3]),
+            };
+            let h = if steps > 0 {
+                duration / steps as f64
+            } else {
+                0.0
+            };
+            for k in 0..steps {
+                match rk4_step(&params, &x, &p, h) {
+                    Ok(next)
+                        if next.is_finite()
+                            && (0..2).all(|i| (next.q[i] * params.length[i]).abs() < 1e3) =>
+                    {
+                        x = next
+                    }
+                    _ => return Err(k as f64 * h),
+                }
+            }
+            Ok(x)
+        });
+        match out {
+            Ok(x) => Ok((x.q[0], x.q[1], x.qd[0], x.qd[1])),
+            Err(t) => Err(super::SimulationError::new_err(format!(
+                "the model diverged {t:.6} s into the interval with dt = {dt:.3e} s: \
+                 use a smaller dt (Model.stable_step gives the limit)"
+            ))),
+        }
     }
 }

@@ -1,12 +1,11 @@
 //! Simulation entry points: built-in plant (single and batch, GIL released, rayon), external
 //! Python plants, and metrics of recorded arrays.
 
-use super::controller::{pair_arg, PyController};
+use super::controller::PyController;
 use super::convert::{params_from_dict, rows, value_error};
 use super::SimulationError as PySimulationError;
 use crate::control::{ControlError, ControlOutput, Controller, TrackingController, TrackingState};
 use crate::integrate::State;
-use crate::kinematics::tip;
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
 use crate::reference::ReferenceSample;
@@ -532,101 +531,6 @@ pub fn simulate_batch<'py>(
         }
     }
     Ok(out)
-}
-
-fn state_from_python(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<State> {
-    let (q, qd): (Bound<'_, PyAny>, Bound<'_, PyAny>) = obj
-        .extract()
-        .map_err(|_| value_error(format!("{what} must return a pair (q, qd)")))?;
-    Ok(State {
-        q: pair_arg(&q, &format!("q returned by {what}"))?,
-        qd: pair_arg(&qd, &format!("qd returned by {what}"))?,
-    })
-}
-
-/// Closes the loop on an external plant: any object with `reset() -> (q, qd)` and
-/// `step(pressure, dt) -> (q, qd)`. The controller runs in Rust; the plant is called back every
-/// `control_period` seconds.
-#[pyfunction]
-#[pyo3(signature = (plant, controller, duration, control_period, *, record_every = 1))]
-pub fn simulate_external<'py>(
-    py: Python<'py>,
-    plant: &Bound<'py, PyAny>,
-    mut controller: PyRefMut<'py, PyController>,
-    duration: f64,
-    control_period: f64,
-    record_every: usize,
-) -> PyResult<Bound<'py, PyDict>> {
-    if !(control_period.is_finite() && control_period > 0.0) {
-        return Err(value_error(format!(
-            "control_period must be finite and > 0 (s), got {control_period}"
-        )));
-    }
-    if !(duration.is_finite() && duration >= control_period) {
-        return Err(value_error(format!(
-            "duration must be finite and >= control_period (s), got {duration}"
-        )));
-    }
-    if record_every == 0 {
-        return Err(value_error("record_every must be >= 1"));
-    }
-    for method in ["reset", "step"] {
-        if !plant.hasattr(method)? {
-            return Err(value_error(format!("plant must have a {method}() method")));
-        }
-    }
-    let mut x = state_from_python(&plant.call_method0("reset")?, "plant.reset()")?;
-    let inner = controller.inner;
-    let source = Source::Tracking(inner);
-    let n = (duration / control_period).round() as usize;
-    let mut record = Trajectory {
-        samples: Vec::with_capacity(n / record_every + 2),
-    };
-    let mut state = inner
-        .start(0.0, &x.q, &x.qd)
-        .map_err(|e| value_error(e.to_string()))?;
-    for k in 0..=n {
-        let t = k as f64 * control_period;
-        let out = match inner.update(&mut state, t, &x.q, &x.qd) {
-            Ok(o) => o,
-            Err(error) => {
-                let e = SimulationError {
-                    kind: SimulationErrorKind::Control { time: t, error },
-                    partial: record,
-                };
-                return Err(simulation_error(py, &e, &source, None));
-            }
-        };
-        if k % record_every == 0 || k == n {
-            record.samples.push(Sample {
-                t,
-                state: x,
-                pressure: out.pressure,
-                command: out,
-                tip: tip(&inner.model.length, &x.q).position,
-                tip_desired: inner.desired_tip(t),
-            });
-        }
-        if k == n {
-            break;
-        }
-        let p = numpy::PyArray1::from_slice(py, &[out.pressure[0], out.pressure[1]]);
-        let next = plant
-            .call_method1("step", (p, control_period))
-            .and_then(|r| state_from_python(&r, "plant.step()"));
-        match next {
-            Ok(nx) => x = nx,
-            Err(err) => {
-                let e = SimulationError {
-                    kind: SimulationErrorKind::Cancelled { time: t },
-                    partial: record,
-                };
-                return Err(simulation_error(py, &e, &source, Some(err)));
-            }
-        }
-    }
-    controller.set_state(state);
-    result_dict(py, &record, &source, None)
 }
 
 /// Metrics of recorded arrays (`time (T,)`, `tip (T, 2)`, `pressure (T, 2)`, `saturated (T, 2)`,

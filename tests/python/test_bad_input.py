@@ -138,6 +138,8 @@ def test_no_rust_panic_reaches_python(params):
     path = cilia.TipLoop.design(params.length, 0.5)
     model = _cilia.Model(d)
     ctl = _cilia.Controller(d, path)
+    estimator = _cilia.Estimator(d)
+    estimator.start(0.0, [0.0, 0.0])
     targets = [
         lambda v: model.tip(v),
         lambda v: model.point(np.zeros((1, 2)), v),
@@ -161,7 +163,11 @@ def test_no_rust_panic_reaches_python(params):
             {**d, "stiffness": [1e-30, 1e30]}, 0.01, 5e-5, controller=ctl, x0=v
         ),
         lambda v: _cilia.simulate_batch([d, d], 0.01, 5e-5, controllers=v),
-        lambda v: _cilia.simulate_external(v, ctl, 0.01, 1e-3),
+        lambda v: model.advance(v, v, v, v),
+        lambda v: model.advance([0.0, 0.0, 0.0, 0.0], [0.0, 0.0], 0.01, v),
+        lambda v: _cilia.Estimator(d, position_gain=v, bias_gain=v, max_step=v),
+        lambda v: estimator.update(v, v, v),
+        lambda v: estimator.command(v),
         lambda v: _cilia.metrics(np.array([0.0, 1.0]), v, v, v, v),
         lambda v: _cilia.fit_diagonal_damping(v, v, v),
         lambda v: _cilia.slender_body_coefficient(v, v, v),

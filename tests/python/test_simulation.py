@@ -159,8 +159,14 @@ def test_external_plant_equals_the_built_in_plant(params, design_start):
     path = cilia.TipLoop.design(params.length, 0.5)
     x0 = [*design_start, 0.0, 0.0]
     plant = PythonPlant(params, x0)
+    # Measurements trusted fully (position gain 1): the controller sees the true q, and the
+    # robust law (no derivative term) does not use the estimated rate.
     ext = cilia.simulate_external(
-        plant, cilia.Controller(params, path, "robust"), duration=0.1, control_period=1e-3
+        plant,
+        cilia.Controller(params, path, "robust"),
+        duration=0.1,
+        control_period=1e-3,
+        estimator=cilia.Estimator(params, position_gain=1.0),
     )
     built_in = cilia.simulate(
         params,
