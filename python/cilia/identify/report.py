@@ -1,0 +1,155 @@
+"""The identification report: the identified model, its uncertainty and the findings in words.
+
+:class:`IdentificationReport` collects the estimates and ratios with their standard errors, the
+regression that was solved, the damping checks, the validation and refinement, and writes the
+identified parameters as TOML (``save_toml``) or a plain-text ``summary``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from cilia.identify.data import Array, IdentificationData
+from cilia.identify.refinement import Refinement
+from cilia.identify.regression import (
+    _TERMS,
+    PARAMETER_NAMES,
+    RATIO_NAMES,
+    Coupling,
+    LinearFit,
+    _name,
+)
+from cilia.identify.validation import Validation
+from cilia.params import CiliumParams
+
+
+class IdentificationWarning(UserWarning):
+    """The identified model is not physical where it was measured (e.g. ``d_i(q) <= 0``)."""
+
+
+@dataclass(frozen=True)
+class IdentificationReport:
+    """The identified model and how well it explains the data.
+
+    Attributes
+    ----------
+    formulation : str
+        ``'paper'`` or ``'ratio'``.
+    estimates : dict of str to float
+        Absolute parameters ``k1 ... a2`` (SI units), fitted, fixed or (for ``a_i`` when only
+        ratios are identified) the prior's.
+    standard_errors : dict of str to float
+        Their standard errors; 0 for fixed values, NaN where not identified (``a_i`` from the
+        prior). Absolute ``k, d`` from ratios and a known ``a_i`` have the ratio's relative error.
+    ratios, ratio_standard_errors : dict of str to float
+        ``k_i/a_i``, ``d·_i/a_i`` (the controller's needs) and their standard errors.
+    scale_source : tuple of str
+        Per segment where ``a_i`` comes from: ``'fit'``, ``'fixed'`` or ``'prior'``.
+    fixed : dict of str to float
+        Parameters held at known values.
+    fit : LinearFit
+        The regression (left-hand side, fitted values, residuals per row, condition numbers).
+    damping_range : tuple of (float, float)
+        Measured curvature range per segment (1/m), over which ``d_i(q)`` is checked.
+    damping_minimum : ndarray, shape (2,)
+        Smallest ``d_i(q)/a_i`` over that range (Pa s m).
+    damping_positive : tuple of bool
+        Whether ``d_i(q) > 0`` over that range.
+    damping_correlation : tuple of ndarray
+        Per segment the 3x3 correlation matrix of the ``(d0, d2, d4)`` estimates: near ±1 means
+        the data cannot tell the coefficients apart (only the function ``d_i(q)`` is known).
+    inertia_share : ndarray, shape (2,)
+        ``||delta_i|| / ||a_i P_i||``: how much of the pressure balance inertia takes.
+    coupling : Coupling or None
+    refinement : Refinement or None
+    params : CiliumParams or None
+        The identified model for the simulator and controller (None when unphysical).
+    validation : Validation or None
+    problems : tuple of str
+        Why ``params`` or ``validation`` is missing, or what is unphysical.
+    notes : tuple of str
+        Findings in words, with numbers: fit quality, degeneracy, coupling, validation.
+    data : IdentificationData
+    """
+
+    formulation: str
+    estimates: dict[str, float]
+    standard_errors: dict[str, float]
+    ratios: dict[str, float]
+    ratio_standard_errors: dict[str, float]
+    scale_source: tuple[str, str]
+    fixed: dict[str, float]
+    fit: LinearFit
+    damping_range: tuple[tuple[float, float], tuple[float, float]]
+    damping_minimum: Array
+    damping_positive: tuple[bool, bool]
+    damping_correlation: tuple[Array, Array]
+    inertia_share: Array
+    coupling: Coupling | None
+    refinement: Refinement | None
+    params: CiliumParams | None
+    validation: Validation | None
+    problems: tuple[str, ...]
+    notes: tuple[str, ...]
+    data: IdentificationData = field(repr=False)
+    ratio_covariance: tuple[Array, Array] = field(
+        repr=False, default=(np.zeros((4, 4)), np.zeros((4, 4)))
+    )
+
+    def damping(self, segment: int, q: ArrayLike) -> tuple[Array, Array]:
+        """``d_i(q)/a_i`` (Pa s m) and its standard error at curvatures ``q`` (1/m).
+
+        Parameters
+        ----------
+        segment : {0, 1}
+            0 for the base segment.
+        q : array_like
+            Curvatures (1/m).
+        """
+        if segment not in (0, 1):
+            raise ValueError(f"segment must be 0 or 1, got {segment!r}")
+        x = np.asarray(q, dtype=float)
+        names = [f"{_name(t, segment)}/a{segment + 1}" for t in _TERMS[1:]]
+        c = np.array([self.ratios[n] for n in names])
+        basis = np.stack([np.ones_like(x), x**2, x**4], axis=-1)
+        value = basis @ c
+        cov = self.ratio_covariance[segment]
+        if cov.shape != (4, 4):
+            return value, np.full_like(value, np.nan)
+        var = np.einsum("...i,ij,...j->...", basis, cov[1:, 1:], basis)
+        return value, np.sqrt(np.maximum(var, 0.0))
+
+    def save_toml(self, path: str | Path) -> Path:
+        """Writes the identified parameters as a TOML file ``CiliumParams.load`` reads.
+
+        Raises
+        ------
+        ValueError
+            If the identified model is not physical (see ``problems``).
+        """
+        if self.params is None:
+            raise ValueError(
+                "the identified parameters are not a valid cilium: " + "; ".join(self.problems)
+            )
+        return self.params.save(path)
+
+    def summary(self) -> str:
+        """A plain-text summary: estimates, ratios, fit quality, validation and notes."""
+        lines = [f"identification ({self.formulation} formulation; {self.data.method})"]
+        for name in PARAMETER_NAMES:
+            lines.append(
+                f"  {name:6s} = {self.estimates[name]: .6g}  ± {self.standard_errors[name]:.3g}"
+                + ("  (fixed)" if name in self.fixed else "")
+            )
+        for name in RATIO_NAMES:
+            lines.append(
+                f"  {name:9s} = {self.ratios[name]: .6g}  ± {self.ratio_standard_errors[name]:.3g}"
+            )
+        lines.append(f"  condition number {self.fit.condition_number:.3g}")
+        lines += [f"  - {n}" for n in self.notes]
+        lines += [f"  ! {p}" for p in self.problems]
+        return "\n".join(lines)
