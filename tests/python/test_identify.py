@@ -318,6 +318,42 @@ def test_paper_formulation_works_when_inertia_is_significant():
     assert not any("degenerate" in n for n in report.notes)
 
 
+# --- gravity ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("g", "share"), [(1.0, 0.0039), (10.0, 0.038)])
+def test_gravity_is_part_of_delta(g, share):
+    """A body denser than the fluid (2000 vs 1261 kg/m^3) pointing up against gravity: G(q) is
+    0.39 % (1 g) and 3.8 % (10 g) of A P and acts as a negative stiffness. Left out of delta,
+    k_i/a_i came out low by that much (-0.37 %, -0.25 % at 1 g; -3.5 %, -2.2 % at 10 g) while
+    the returned parameters kept the prior's gravity; with it, the noise-free error is the one
+    without gravity [0.008 %]."""
+    plant = cilia.CiliumParams.default(gravity=(0.0, -9.80665 * g), body_density=2000.0)
+    t, q = record(plant)
+    data = idf.identification_data(t, q, WAVE)
+    report = idf.identify(data, plant)
+    errors = relative_errors(report, plant)
+    for i in (1, 2):
+        assert abs(errors[f"k{i}/a{i}"]) < 1e-3
+    assert report.gravity_share == pytest.approx([share, share], rel=0.05)
+    assert sum(n.startswith("gravity included") for n in report.notes) == 1
+    # The identified cilium keeps the prior's gravity and reproduces the measurement with it
+    # (2.4 % RMS of the range at 10 g without G in delta).
+    assert report.params.gravity == plant.gravity
+    assert np.all(report.validation.relative_rms < 1e-3)
+    # The paper's formulation with the areas known: the same stiffness.
+    area = {"a1": plant.area[0], "a2": plant.area[1]}
+    paper = idf.identify(data, plant, formulation="paper", fixed=area, validate=False)
+    for i in range(2):
+        assert paper.estimates[f"k{i + 1}"] == pytest.approx(plant.stiffness[i], rel=1e-3)
+    # A prior without gravity attributes G to the stiffness: the bias the fix removes.
+    weightless = idf.identify(data, plant.replace(gravity=(0.0, 0.0)), validate=False)
+    assert weightless.gravity_share.tolist() == [0.0, 0.0]
+    assert not any(n.startswith("gravity included") for n in weightless.notes)
+    bias = relative_errors(weightless, plant)["k1/a1"]
+    assert -1.2 * share < bias < -0.8 * share
+
+
 # --- options ----------------------------------------------------------------------------------
 
 

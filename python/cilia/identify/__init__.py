@@ -4,8 +4,9 @@ The model is eq. (1) with the paper's diagonal damping, eq. (2)::
 
     M(q) q'' + C(q, q') q' + K q + D(q) q' = A P,   d_i(q_i) = d0_i + d2_i q_i^2 + d4_i q_i^4.
 
-Lengths, masses and inertias are known (a prior :class:`~cilia.CiliumParams`), so
-``delta = M q'' + C q'`` is computed from the measured motion and the unknowns
+Lengths, masses, inertias, densities and gravity are known (a prior
+:class:`~cilia.CiliumParams`), so ``delta = M q'' + C q' + G(q)`` (the paper's dynamic forces
+plus the buoyant gravity when it is on) is computed from the measured motion and the unknowns
 ``k_i, d·_i, a_i`` (or the ratios ``k_i/a_i, d·_i/a_i`` the controller needs) follow from a
 linear regression: the paper's eq. (3) (``formulation="paper"``, determined only up to scale
 when inertia is negligible) or eq. (1) divided by ``a_i`` and regressed on the pressure

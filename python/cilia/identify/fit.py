@@ -56,9 +56,10 @@ def identify(
     data : IdentificationData
         Rows from :func:`identification_data` (or ``IdentificationData.from_derivatives``).
     prior : CiliumParams, optional
-        The known parameters: lengths, masses, inertias (for ``delta = M q'' + C q'``),
-        pressure limits, and the ``a_i`` used when only ratios are identified. Default: the
-        shipped default cilium.
+        The known parameters: lengths, masses, inertias (for ``M q'' + C q'``), densities and
+        gravity (for the buoyant gravity ``G(q)``; both in ``delta``), pressure limits, and the
+        ``a_i`` used when only ratios are identified. The identified parameters keep its
+        gravity and densities. Default: the shipped default cilium.
     formulation : {'ratio', 'paper'}
         See the module notes; ``'ratio'`` is well conditioned, ``'paper'`` is eq. (3).
     fixed : mapping of str to float, optional
@@ -124,7 +125,8 @@ def identify(
                 f"the pressure of segment {i + 1} is constant ({data.pressure[0, i]:g} Pa): "
                 "with no excitation k and d cannot be told apart; drive the valves"
             )
-    delta = _dynamic_forces(prior, data)
+    inertia, gravity = _dynamic_forces(prior, data)
+    delta = inertia + gravity
     blocks, sources = _blocks(data, prior, delta, formulation, fixed_values, estimate_scale)
     for i, block in enumerate(blocks):
         _check_block(block, i, formulation)
@@ -191,15 +193,28 @@ def identify(
             f"segment {i + 1}: R^2 = {fit.r2[i]:.4f}, residual RMS {fit.residual_rms[i]:.3g} "
             f"{unit} ({100 * share:.2f}% of the left-hand side's range)"
         )
-    # Inertia's share of the pressure balance, with the known (fixed or prior) area factors.
+    # Inertia's and gravity's shares of the pressure balance, with the known (fixed or prior)
+    # area factors.
     known_area = np.array([fixed_values.get(f"a{i + 1}", prior.area[i]) for i in range(2)])
-    inertia_share = np.linalg.norm(delta, axis=0) / np.linalg.norm(
-        data.pressure * known_area, axis=0
-    )
-    if formulation == "paper" and np.nanmin(fit.r2) < 0.5:
+    balance = np.linalg.norm(data.pressure * known_area, axis=0)
+    inertia_share = np.linalg.norm(inertia, axis=0) / balance
+    gravity_share = np.linalg.norm(gravity, axis=0) / balance
+    with_gravity = any(g != 0.0 for g in prior.gravity)
+    if with_gravity:
         notes.append(
-            "the paper's regression is degenerate here: delta = M q'' + C q' is "
-            + " and ".join(f"{100 * s:.2g}%" for s in inertia_share)
+            f"gravity included: delta = M q'' + C q' + G(q) with the prior's gravity "
+            f"({prior.gravity[0]:g}, {prior.gravity[1]:g}) m/s^2 and buoyancy (body "
+            f"{prior.body_density:g}, fluid {prior.fluid_density:g} kg/m^3); G is "
+            + " and ".join(f"{100 * s:.2g}%" for s in gravity_share)
+            + " of A P"
+        )
+    if formulation == "paper" and np.nanmin(fit.r2) < 0.5:
+        delta_share = np.linalg.norm(delta, axis=0) / balance
+        notes.append(
+            "the paper's regression is degenerate here: delta = M q'' + C q'"
+            + (" + G(q)" if with_gravity else "")
+            + " is "
+            + " and ".join(f"{100 * s:.2g}%" for s in delta_share)
             + " of A P, below what the fit can resolve (R^2 "
             + ", ".join(f"{r:.3f}" for r in fit.r2)
             + "), so pi is determined only up to scale and pi = 0 explains the data about as "
@@ -330,6 +345,7 @@ def identify(
         damping_positive=(positive[0], positive[1]),
         damping_correlation=(correlations[0], correlations[1]),
         inertia_share=inertia_share,
+        gravity_share=gravity_share,
         coupling=coupling,
         refinement=refinement,
         params=params,

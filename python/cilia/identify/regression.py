@@ -1,23 +1,27 @@
 """The linear regression of eq. (3) and its statistics (paper Sec. II-C, DESIGN.md §7).
 
-Per segment and sample the known ``delta = M q'' + C q'`` (from the prior's lengths, masses
-and inertias) and the measured ``q, q', P`` give one row. Two formulations are offered:
+Per segment and sample the known ``delta = M q'' + C q' + G(q)`` and the measured
+``q, q', P`` give one row. ``delta`` collects the forces of eq. (1) that the prior determines:
+the paper's dynamic forces ``M q'' + C q'`` (lengths, masses, inertias) and, when the prior has
+gravity on, the generalized buoyant gravity ``G(q)`` (densities and gravity, DESIGN.md §4; the
+paper has none). The identified parameters keep the prior's gravity, so it must be in
+``delta``: without it ``K`` would absorb ``G``. Two formulations are offered:
 
 * ``formulation="paper"`` — eq. (3): per segment and sample the row
   ``delta_i = -k_i q_i - (d0_i + d2_i q_i^2 + d4_i q_i^4) q_i' + a_i P_i``, i.e. ``delta = Y pi``
   with ``pi = (k1, k2, d0_1, d0_2, d2_1, d2_2, d4_1, d4_2, a1, a2)``, stacked over all samples and
   solved by least squares (the pseudo-inverse of the paper). With mg-scale masses in glycerol
-  ``delta`` is ~1e-4 of ``A P``: ``Y`` has a near-null vector (the true ``pi``) and ``pi`` is
-  determined only up to scale; ``pi = 0`` explains ``delta`` almost as well as any ``pi``.
-  The report says so (R² of the fit, ``delta``'s share of the pressure balance).
+  and no gravity ``delta`` is ~1e-4 of ``A P``: ``Y`` has a near-null vector (the true ``pi``)
+  and ``pi`` is determined only up to scale; ``pi = 0`` explains ``delta`` almost as well as
+  any ``pi``. The report says so (R² of the fit, ``delta``'s share of the pressure balance).
 * ``formulation="ratio"`` (default) — eq. (1) divided by ``a_i`` and regressed on the pressure,
   ``P_i = (k_i/a_i) q_i + (d0_i/a_i) q_i' + (d2_i/a_i) q_i^2 q_i' + (d4_i/a_i) q_i^4 q_i'
   + delta_i / a_i``, which estimates the ratios the controller needs (DESIGN.md §6-7) and is
   well conditioned. The ``delta_i / a_i`` term uses a known ``a_i`` (``fixed`` or the prior's)
   unless ``estimate_scale=True`` makes ``1/a_i`` a regression coefficient (identifiable only
-  when inertia is significant). Fixing an absolute parameter of segment ``i`` (``k_i`` or a
-  ``d·_i``) also makes the scale identifiable: its term ``(p/a_i) x = (1/a_i)(p x)`` joins the
-  ``delta_i`` column.
+  when inertia or gravity is significant). Fixing an absolute parameter of segment ``i``
+  (``k_i`` or a ``d·_i``) also makes the scale identifiable: its term
+  ``(p/a_i) x = (1/a_i)(p x)`` joins the ``delta_i`` column.
 
 Columns are scaled to unit RMS before solving (raw units span ~30 orders of magnitude), the
 condition number reported is that of the scaled regressor, and standard errors come from the
@@ -148,12 +152,20 @@ class Coupling:
     detected: tuple[bool, bool]
 
 
-def _dynamic_forces(prior: CiliumParams, data: IdentificationData) -> Array:
-    """``delta = M(q) q'' + C(q, q') q'`` per row (N m^2), from the known masses and lengths."""
+def _dynamic_forces(prior: CiliumParams, data: IdentificationData) -> tuple[Array, Array]:
+    """The forces of eq. (1) that the prior determines, per row (N m^2).
+
+    Returns the inertial forces ``M(q) q'' + C(q, q') q'`` (known masses, inertias, lengths) and
+    the generalized buoyant gravity ``G(q)`` (known densities and gravity, DESIGN.md §4; zero
+    when gravity is off); ``delta`` is their sum. Gravity belongs in ``delta`` because the
+    identified parameters keep the prior's gravity: leaving it out biases ``k_i/a_i`` by
+    ``G``'s share of the elastic force (0.4 % at 1 g, 3.5 % at 10 g for a 2000 kg/m^3 body).
+    """
     model = Cilium(prior)
     mass = model.mass_matrix(data.q)
     coriolis = model.coriolis(data.q, data.qd)
-    return np.einsum("nij,nj->ni", mass, data.qdd) + np.einsum("nij,nj->ni", coriolis, data.qd)
+    inertia = np.einsum("nij,nj->ni", mass, data.qdd) + np.einsum("nij,nj->ni", coriolis, data.qd)
+    return inertia, np.asarray(model.gravity_force(data.q), dtype=float).reshape(inertia.shape)
 
 
 def _terms(data: IdentificationData, segment: int) -> Array:

@@ -63,7 +63,10 @@ class IdentificationReport:
         Per segment the 3x3 correlation matrix of the ``(d0, d2, d4)`` estimates: near ±1 means
         the data cannot tell the coefficients apart (only the function ``d_i(q)`` is known).
     inertia_share : ndarray, shape (2,)
-        ``||delta_i|| / ||a_i P_i||``: how much of the pressure balance inertia takes.
+        ``||(M q'' + C q')_i|| / ||a_i P_i||``: how much of the pressure balance inertia takes.
+    gravity_share : ndarray, shape (2,)
+        ``||G_i(q)|| / ||a_i P_i||``: how much of it the prior's buoyant gravity takes (included
+        in ``delta``; 0 when the prior has gravity off).
     coupling : Coupling or None
     refinement : Refinement or None
     params : CiliumParams or None
@@ -89,6 +92,7 @@ class IdentificationReport:
     damping_positive: tuple[bool, bool]
     damping_correlation: tuple[Array, Array]
     inertia_share: Array
+    gravity_share: Array
     coupling: Coupling | None
     refinement: Refinement | None
     params: CiliumParams | None
