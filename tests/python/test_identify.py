@@ -354,6 +354,69 @@ def test_gravity_is_part_of_delta(g, share):
     assert -1.2 * share < bias < -0.8 * share
 
 
+# --- the period ---------------------------------------------------------------------------
+
+
+def one_cycle(wave: cilia.Trapezoid, cycles: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Times and true curvatures at 25 fps from rest over ``cycles`` periods, both ends kept."""
+    result = cilia.simulate(
+        DEFAULT, duration=cycles * wave.period, dt=5e-5, pressure=wave, record_period=1.0 / FPS
+    )
+    return result.time, result.q
+
+
+@pytest.mark.parametrize(
+    ("period", "delay", "cycles", "frames", "expected", "origin"),
+    [
+        # One cycle, both ends recorded: its span [exact].
+        (8.0, 0.0, 1.0, None, 8.0, "one cycle"),
+        # One cycle that stops a frame before the next: one frame short [exactly].
+        (8.0, 0.0, 1.0, -1, 8.0 - 1 / FPS, "one cycle"),
+        # One cycle starting on the low plateau, switching mid-record.
+        (8.0, 2.0, 1.0, None, 8.0, "one cycle"),
+        # 2.5 cycles, the wave delayed: the distance between matching edges [exact].
+        (5.0, 1.3, 2.5, None, 5.0, "switch edges"),
+    ],
+)
+def test_period_inferred_from_a_pressure_array(period, delay, cycles, frames, expected, origin):
+    wave = cilia.Trapezoid(period=period, delay=delay)
+    t, q = one_cycle(wave, cycles)
+    t, q = t[:frames], q[:frames]
+    data = idf.identification_data(t, q, wave(t))
+    assert data.fold.period == pytest.approx(expected, rel=1e-9)
+    assert origin in data.method
+    if cycles == 1.0:
+        # A period one frame off changes nothing at a plateau, where the cilium is at rest.
+        errors = relative_errors(idf.identify(data, DEFAULT, validate=False), DEFAULT)
+        assert abs(errors["k1/a1"]) < 5e-4
+        assert abs(errors["k2/a2"]) < 5e-4
+
+
+def test_period_inferred_from_a_noisy_pressure_record():
+    """A pressure sensor at 1 kHz with 1 % noise over the six cycles: the hysteresis keeps the
+    noise from counting as switches and 24 edges average it out [0.008 %]."""
+    t, q = record(DEFAULT)
+    times = np.linspace(0.0, t[-1], round(t[-1] * 1e3) + 1)
+    rng = np.random.default_rng(3)
+    noise = 0.01 * np.max(WAVE(times), axis=0) * rng.standard_normal((times.size, 2))
+    data = idf.identification_data(t, q, idf.PressureRecord(times, WAVE(times) + noise))
+    assert data.fold.period == pytest.approx(PERIOD, rel=1e-3)
+    assert "from 24 valve switch edges" in data.method
+
+
+def test_period_that_cannot_be_inferred_says_how_to_give_it():
+    wave = cilia.Trapezoid(period=PERIOD)
+    t, q = one_cycle(wave)
+    part = t <= 3.0  # rises but has not fallen yet: not a whole cycle
+    with pytest.raises(ValueError, match=r"not one whole cycle.*Pass the period .* period=8\.0"):
+        idf.identification_data(t[part], q[part], wave(t[part]))
+    with pytest.raises(ValueError, match=r"pressure never switches.*period="):
+        idf.identification_data(t, q, np.full((t.size, 2), 5e4))
+    # Given, it is used as is.
+    given = idf.identification_data(t[part], q[part], wave(t[part]), period=PERIOD, max_order=9)
+    assert given.fold.period == PERIOD
+
+
 # --- options ----------------------------------------------------------------------------------
 
 

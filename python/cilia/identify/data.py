@@ -284,7 +284,11 @@ def identification_data(
         (:func:`cilia.fold.fold`) and ``q, q', q''`` are the fit's at the sample times.
         ``'savgol'``: Savitzky-Golay filtering of the raw samples (needs uniform sampling).
     period : float, optional
-        Period for the fold (s), > 0; default: the pressure wave's period, else estimated.
+        Period for the fold (s), > 0. Default: the wave's period for a
+        :class:`~cilia.Trapezoid`, else inferred from the pressure's switch edges (several
+        cycles: the mean distance between matching edges; a single cycle: the record's span,
+        when the pressure starts and ends at the same level), else estimated from the
+        curvatures' autocorrelation (at least two cycles).
     t0 : float
         Phase origin of the fold (s).
     order, max_order : int
@@ -302,7 +306,8 @@ def identification_data(
     ------
     ValueError
         Mismatched lengths, non-finite times or pressures, too few finite samples, irregular
-        sampling for the filter, or bad options (the message names the argument).
+        sampling for the filter, a period that cannot be inferred (the message says to pass
+        ``period=``), or bad options (the message names the argument).
     """
     t = _times(time)
     try:
@@ -322,13 +327,19 @@ def identification_data(
         use_period = period if period is not None else source_period
         if use_period is not None and not (math.isfinite(use_period) and use_period > 0.0):
             raise ValueError(f"period must be finite and > 0 (s), got {use_period!r}")
+        origin = ""
+        if use_period is None:
+            use_period, origin = _infer_period(source, t[finite], measured[finite])
         fit = folding.fold(
             t[finite], measured[finite], period=use_period, t0=t0, order=order, max_order=max_order
         )
         rows = t[finite]
         values = [fit.evaluate(rows, derivative=k) for k in range(3)]
         noise = np.asarray(fit.residual_std, dtype=float)
-        method = f"fold: Fourier orders {fit.orders[0]}, {fit.orders[1]}, period {fit.period:.6g} s"
+        method = (
+            f"fold: Fourier orders {fit.orders[0]}, {fit.orders[1]}, period {fit.period:.6g} s"
+            + (f" ({origin})" if origin else "")
+        )
         dropped = int((~finite).sum())
         # Each phase repeats once per cycle with the same fitted values: the rows hold as many
         # independent values as there are distinct phases.
@@ -359,6 +370,140 @@ def identification_data(
         dropped=dropped,
         effective_rows=(float(effective[0]), float(effective[1])),
     )
+
+
+# Edges are found with hysteresis between these fractions of each channel's range (noise near
+# the threshold must not count as switches); an edge's time is where the pressure crosses the
+# middle of the range, interpolated linearly between samples (exact on a sampled linear ramp).
+_LOW_LEVEL, _HIGH_LEVEL = 0.25, 0.75
+# Matching edges must be this regular (relative spread of their distances) to give a period,
+# and a single cycle's ends must agree within this fraction of the range.
+_EDGE_TOLERANCE = 0.02
+
+
+def _edges(time: Array, values: Array) -> tuple[Array, Array]:
+    """Rising and falling switch times (s) of one sampled pressure channel."""
+    low, high = float(np.min(values)), float(np.max(values))
+    spread = high - low
+    rising: list[float] = []
+    falling: list[float] = []
+    if not spread > 0.0:
+        return np.zeros(0), np.zeros(0)
+    middle = low + 0.5 * spread
+    state: bool | None = None
+    last = 0  # last sample in the current state
+    for k, v in enumerate(values):
+        if v >= low + _HIGH_LEVEL * spread:
+            new = True
+        elif v <= low + _LOW_LEVEL * spread:
+            new = False
+        else:
+            continue
+        if state is not None and new != state:
+            # The last crossing of the middle between the two definite samples.
+            segment = values[last : k + 1] - middle
+            above = segment > 0.0
+            m = last + int(np.flatnonzero(above[:-1] != above[1:])[-1])
+            v0, v1 = values[m], values[m + 1]
+            edge = time[m] + (middle - v0) / (v1 - v0) * (time[m + 1] - time[m])
+            (rising if new else falling).append(float(edge))
+        state = new
+        last = k
+    return np.asarray(rising), np.asarray(falling)
+
+
+def _pressure_period(time: ArrayLike, pressure: ArrayLike) -> tuple[float, str]:
+    """The period of a sampled valve pressure, from its switch edges.
+
+    Several cycles: the mean distance between matching edges (rise to rise, fall to fall, per
+    channel), which must be regular; otherwise the pressure's autocorrelation
+    (:func:`cilia.fold.estimate_period`). A single cycle (no edge repeats): the record's span,
+    provided the pressure starts and ends at the same level. A single cycle is thus assumed to be
+    the whole record: a record of ``N`` samples ``h`` apart that stops one sample before the
+    next cycle gives ``(N - 1) h``, one step short (harmless for the fold when the ends lie on a
+    plateau, where the cilium is at rest); a record of less than two cycles, or of part of one,
+    that starts and ends on the same plateau is taken for one cycle (pass ``period=`` then).
+
+    Parameters
+    ----------
+    time : array_like, shape (M,)
+        Sample times (s), strictly increasing.
+    pressure : array_like, shape (M, C)
+        Pressures (Pa), one column per valve.
+
+    Returns
+    -------
+    period : float
+        Period (s).
+    origin : str
+        How it was found, in words.
+
+    Raises
+    ------
+    ValueError
+        When the pressure never switches, or switches irregularly, or holds a single cycle
+        that does not start and end at the same level.
+    """
+    t = np.asarray(time, dtype=float).ravel()
+    p = np.asarray(pressure, dtype=float).reshape(t.size, -1)
+    distances: list[Array] = []
+    single = True
+    ends_match = True
+    switched = False
+    for channel in p.T:
+        rising, falling = _edges(t, channel)
+        spread = float(np.ptp(channel))
+        if rising.size + falling.size:
+            switched = True
+            ends_match &= abs(float(channel[-1] - channel[0])) <= _EDGE_TOLERANCE * spread
+        for edges in (rising, falling):
+            if edges.size >= 2:
+                single = False
+                distances.append(np.diff(edges))
+    if not switched:
+        raise ValueError("the pressure never switches (no valve edge in the record)")
+    if not single:
+        d = np.concatenate(distances)
+        mean = float(np.mean(d))
+        if float(np.ptp(d)) <= _EDGE_TOLERANCE * mean:
+            return mean, f"inferred from {d.size + len(distances)} valve switch edges"
+        try:
+            estimate = folding.estimate_period(t, p)
+        except ValueError as error:
+            raise ValueError(
+                f"the valve switch edges are irregular (distances {np.min(d):.4g} to "
+                f"{np.max(d):.4g} s) and the pressure's autocorrelation gives no period "
+                f"({error})"
+            ) from None
+        return estimate, "inferred from the pressure's autocorrelation"
+    if not ends_match:
+        raise ValueError(
+            "the pressure switches but no edge repeats (less than two cycles), and it does not "
+            "start and end at the same level, so the record is not one whole cycle"
+        )
+    return float(t[-1] - t[0]), "inferred: one cycle, the record's span"
+
+
+def _infer_period(source: Any, time: Array, measured: Array) -> tuple[float, str]:
+    """The fold's period when none is given: from the pressure, else from the curvatures."""
+    if isinstance(source, PressureRecord):
+        samples_t, samples_p = source.time, source.pressure
+    else:
+        samples_t, samples_p = time, _pressure_at(source, time)
+    try:
+        return _pressure_period(samples_t, samples_p)
+    except ValueError as reason:
+        from_pressure = str(reason)
+    try:
+        estimate = folding.estimate_period(time, measured)
+    except ValueError as reason:
+        raise ValueError(
+            f"the period of the record cannot be inferred: from the pressure, {from_pressure}; "
+            f"from the curvatures, {reason}. Pass the period of the valve schedule in seconds, "
+            "period=8.0 (cilia identify --period 8), or the schedule itself as a "
+            "cilia.Trapezoid (--trapezoid)"
+        ) from None
+    return estimate, "estimated from the curvatures' autocorrelation"
 
 
 def _savgol(
