@@ -9,6 +9,10 @@ samples (``scipy.signal.savgol_filter``), never from finite differences of noisy
 The pressure input is the wave driving the valves (a :class:`~cilia.Trapezoid`), measured
 pressures at their own times (:class:`PressureRecord`), a function of times, or samples at the
 curvature times; the validation simulation replays the same input.
+
+The fold needs the period (DESIGN.md §7: "period known"). A trapezoid carries it; any other
+input gives it through its switch edges, which a valve's pressure shows sharply even in a
+single cycle; the curvatures' autocorrelation (two cycles or more) is the last resort.
 """
 
 from __future__ import annotations
