@@ -158,9 +158,9 @@ def _dynamic_forces(prior: CiliumParams, data: IdentificationData) -> tuple[Arra
     Returns the inertial forces ``M(q) q'' + C(q, q') q'`` (known masses, inertias, lengths) and
     the generalized buoyant gravity ``G(q)`` (known densities and gravity, DESIGN.md §4; zero
     when gravity is off); ``delta`` is their sum. Gravity belongs in ``delta`` because the
-    identified parameters keep the prior's gravity: leaving it out biases ``k_i/a_i`` by
-    ``G``'s share of the elastic force (0.4 % at 1 g, 3.5 % at 10 g for a 2000 kg/m^3 body).
-    """
+    identified parameters keep the prior's gravity: leaving it out biases ``k_i/a_i`` by about
+    ``G``'s share of the pressure balance (0.4 % at 1 g, 3.8 % at 10 g for the default cilium
+    with a 2000 kg/m^3 body in glycerol)."""
     model = Cilium(prior)
     mass = model.mass_matrix(data.q)
     coriolis = model.coriolis(data.q, data.qd)
