@@ -6,8 +6,11 @@ record and the error are written too) and prints a summary. ``cilia --help`` lis
 
 from __future__ import annotations
 
+import csv
+import functools
 import json
 import math
+import os
 from enum import Enum
 from pathlib import Path
 
@@ -16,7 +19,13 @@ from rich.console import Console
 from rich.table import Table
 
 import cilia
-from cilia._io import atomic_open
+from cilia._io import (
+    OutputError,
+    check_output_folder,
+    check_outputs,
+    raise_on_sigterm,
+    write_folder,
+)
 from cilia.cli_args import positive as _positive
 
 app = typer.Typer(
@@ -26,6 +35,8 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain click errors: the message on one "Error: ..." line, never wrapped into a box.
+    rich_markup_mode=None,
 )
 console = Console()
 
@@ -49,28 +60,36 @@ class Timing(str, Enum):
 def _load_params(path: Path | None, name: str) -> cilia.CiliumParams:
     if path is None:
         return cilia.CiliumParams.default()
+    _check_input(path, name)
     try:
         return cilia.CiliumParams.load(path)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint=name) from None
 
 
+def _check_input(path: Path, name: str) -> None:
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise typer.BadParameter(f"{str(path)!r} {what}; give a file", param_hint=name)
+
+
 def _write_outputs(
     out: Path, result: cilia.SimulationResult, fmt: Format, desired, title: str, extra: dict
 ) -> list[Path]:
+    """The run's record, figure and metrics as a cilia output folder (see ``cilia._io``)."""
     from cilia import plots
 
-    out.mkdir(parents=True, exist_ok=True)
-    files = [
-        result.save_csv(out / "run.csv") if fmt is Format.csv else result.save_npz(out / "run.npz")
-    ]
-    fig = plots.run_summary(result, desired, title=title)
-    files.append(plots.save_figure(fig, out / "run.png"))
+    record = (
+        ("run.csv", result.csv_bytes()) if fmt is Format.csv else ("run.npz", result.npz_bytes())
+    )
     summary = {"metrics": result.metrics.to_dict() if result.metrics else None, **extra}
-    with atomic_open(out / "metrics.json", "w") as f:
-        json.dump(summary, f, indent=2, default=float)
-    files.append(out / "metrics.json")
-    return files
+    files = {
+        record[0]: record[1],
+        "run.png": plots.figure_bytes(plots.run_summary(result, desired, title=title)),
+        "metrics.json": json.dumps(summary, indent=2, default=float).encode("utf-8"),
+    }
+    write_folder(out, files, kind="run")
+    return [out / name for name in files]
 
 
 def _print_metrics(m: cilia.Metrics, title: str) -> None:
@@ -93,6 +112,15 @@ def _print_metrics(m: cilia.Metrics, title: str) -> None:
     console.print(t)
 
 
+def _check_folder(out: Path, inputs: dict[str, Path | None]) -> None:
+    """Refuses a bad output folder before any work (one line, exit code 2)."""
+    try:
+        check_output_folder(out)
+        check_outputs({"--output": out}, inputs, folders=("--output",))
+    except OutputError as e:
+        raise typer.BadParameter(str(e), param_hint="--output") from None
+
+
 def _run(out: Path, fmt: Format, title: str, extra: dict, desired, **kwargs) -> None:
     try:
         result = cilia.simulate(progress=True, **kwargs)
@@ -103,10 +131,10 @@ def _run(out: Path, fmt: Format, title: str, extra: dict, desired, **kwargs) -> 
                 out, partial, fmt, desired, title + " (stopped early)", {**extra, "error": str(e)}
             )
             console.print(f"[yellow]partial record written to {files[0]}[/]")
-        console.print(f"[red]simulation stopped:[/] {e}")
+        typer.echo(f"Error: simulation stopped: {_one_line(str(e))}", err=True)
         raise typer.Exit(1) from None
     except ValueError as e:
-        console.print(f"[red]error:[/] {e}")
+        typer.echo(f"Error: {_one_line(str(e))}", err=True)
         raise typer.Exit(2) from None
     files = _write_outputs(out, result, fmt, desired, title, extra)
     if result.metrics:
@@ -136,6 +164,7 @@ def simulate(
     _positive(period, "--period", "s")
     _positive(cycles, "--cycles", "periods")
     _positive(dt, "--dt", "s")
+    _check_folder(output, {"--config": config})
     plant = _load_params(config, "--config")
     try:
         wave = cilia.Trapezoid(amplitude=amplitude, period=period, rise=rise, hold=hold, fall=fall)
@@ -192,6 +221,7 @@ def track(
     _positive(dt, "--dt", "s")
     if not (math.isfinite(valve_lag) and valve_lag >= 0):
         raise typer.BadParameter("must be finite and >= 0 (s)", param_hint="--valve-lag")
+    _check_folder(output, {"--config": config, "--model": model})
     plant = _load_params(config, "--config")
     ctl_model = _load_params(model, "--model") if model else plant
     path = cilia.TipLoop.design(ctl_model.length, frequency).with_area_ratio(area_scale)
@@ -254,15 +284,15 @@ def reproduce(
     from cilia.reproduce import StudySettings, results_json
     from cilia.reproduce import reproduce as run_study
 
-    if video is not None and not video.exists():
-        raise typer.BadParameter(f"{video} does not exist", param_hint="--video")
+    if video is not None:
+        _check_input(video, "--video")
     prior = _load_params(config, "--config") if config else None
     settings = StudySettings.quick() if quick else StudySettings()
     settings = replace(settings, seed=seed)
     try:
         index = run_study(output, settings=settings, video=video, config=prior)
     except ValueError as e:
-        console.print(f"[red]error:[/] {e}")
+        typer.echo(f"Error: {_one_line(str(e))}", err=True)
         raise typer.Exit(2) from None
     res = results_json(index)
     control = res.get("control", {})
@@ -272,20 +302,69 @@ def reproduce(
     console.print(f"\nreport: [bold]{index}[/]")
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+# Typer's exits and usage errors (typer ships its own copy of click's exception classes).
+_PASS_THROUGH = (
+    typer.Exit,
+    typer.Abort,
+    *(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException"),
+)
+
+
+def _guard(callback):
+    """Wraps a command so that any error is one line on stderr and exit code 2, never a
+    traceback (set ``CILIA_TRACEBACK=1`` to see one). Typer's own exits, usage errors and
+    interrupts pass through."""
+
+    @functools.wraps(callback)
+    def run(*args, **kwargs):
+        try:
+            return callback(*args, **kwargs)
+        except _PASS_THROUGH:
+            raise
+        except MemoryError:
+            message = "not enough memory for this request; ask for less (shorter, coarser)"
+        except (OSError, ValueError, csv.Error, RuntimeError) as e:
+            if os.environ.get("CILIA_TRACEBACK"):
+                raise
+            # OSError names the file; UnicodeDecodeError (a ValueError) a binary input.
+            if isinstance(e, UnicodeDecodeError):
+                message = f"an input is not a text file ({e.reason} at byte {e.start})"
+            else:
+                message = str(e) or type(e).__name__
+        except Exception as e:
+            if os.environ.get("CILIA_TRACEBACK"):
+                raise
+            message = (
+                f"internal error ({type(e).__name__}: {e}); set CILIA_TRACEBACK=1 to see where"
+            )
+        typer.echo(f"Error: {_one_line(message)}", err=True)
+        raise typer.Exit(2)
+
+    return run
+
+
 def _register_stage_commands() -> None:
-    """The pipeline's other stages (video, identification) as commands of this tool."""
+    """The pipeline's other stages (video, identification) as commands of this tool, and every
+    command guarded by :func:`_guard`."""
     from cilia import cli_identify, cli_video
 
     for sub in (cli_video.app, cli_identify.app):
         for command in sub.registered_commands:
             app.registered_commands.append(command)
+    for command in app.registered_commands:
+        command.callback = _guard(command.callback)
 
 
 _register_stage_commands()
 
 
 def main() -> None:
-    """Entry point of the ``cilia`` script."""
+    """Entry point of the ``cilia`` script: SIGTERM runs the same clean-up as Ctrl-C."""
+    raise_on_sigterm()
     app()
 
 

@@ -18,7 +18,6 @@ identification whose parameters are not a valid cilium exits with code 1 after t
 
 from __future__ import annotations
 
-import csv
 import math
 import warnings
 from enum import Enum
@@ -32,6 +31,7 @@ from rich.table import Table
 
 from cilia import identify as identification
 from cilia import video
+from cilia._io import OutputError, check_outputs, read_csv_rows
 from cilia.cli_args import numbers
 from cilia.params import CiliumParams
 from cilia.simulation import Trapezoid
@@ -77,10 +77,10 @@ def _pair(text: str, name: str, what: str) -> tuple[float, float]:
 
 
 def _rows(path: Path, name: str) -> tuple[list[str], list[list[str]]]:
-    if not path.is_file():
-        raise typer.BadParameter(f"{str(path)!r} is not a file", param_hint=name)
-    with open(path, newline="") as handle:
-        rows = [r for r in csv.reader(handle) if r]
+    try:
+        rows = read_csv_rows(path)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint=name) from None
     if len(rows) < 2:
         raise typer.BadParameter(f"{str(path)!r} needs a header and data rows", param_hint=name)
     return [h.strip() for h in rows[0]], rows[1:]
@@ -324,6 +324,16 @@ def identify(
             f"must be in [2, window - 1] = [2, {window - 1}], got {polyorder}",
             param_hint="--polyorder",
         )
+    try:
+        check_outputs(
+            {"--output": output, "--figure": figure},
+            {"CURVATURES": curvatures, "--pressure": pressure, "--config": config},
+        )
+    except OutputError as error:
+        raise typer.BadParameter(str(error), param_hint="--output") from None
+    for name, path in (("--output", output), ("--figure", figure)):
+        if path is not None and path.is_dir():
+            raise typer.BadParameter(f"{str(path)!r} is a folder; give a file name", name)
     if config is None:
         prior = CiliumParams.default()
     else:

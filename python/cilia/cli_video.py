@@ -21,11 +21,15 @@ import typer
 from cilia import fold as folding
 from cilia import render as rendering
 from cilia import video
+from cilia._io import OutputError, atomic_open, check_outputs, read_csv_rows
 from cilia.cli_args import numbers as _numbers
 from cilia.cli_args import positive as _positive
 from cilia.simulation import Trapezoid
 
-__all__ = ["app", "extract", "fold", "render"]
+__all__ = ["MAX_FRAMES", "app", "extract", "fold", "render"]
+
+MAX_FRAMES = 1_000_000
+"""Most frames ``cilia render`` writes (11 hours at 25 fps): a bound on its time and memory."""
 
 app = typer.Typer(
     help="Video of a cilium -> segment curvatures -> one smooth cycle (paper Sec. II-B).",
@@ -130,6 +134,7 @@ def extract(
     """Measure the curvatures (q1, q2) of both segments in every frame of a video."""
     if not video_path.is_file():
         raise typer.BadParameter(f"{str(video_path)!r} is not a file", param_hint="VIDEO")
+    _distinct({"--output": output}, {"VIDEO": video_path})
     _positive(scale, "--scale", "px/m")
     _positive(diameter, "--diameter", "m")
     base_uv = _numbers(base, 2, "--base", "two pixel coordinates U,V")
@@ -192,10 +197,10 @@ def extract(
 
 def _read_q(path: Path) -> np.ndarray:
     """q from a curvature CSV of ``extract`` or a plain two-column CSV (1/m, with a header)."""
-    if not path.is_file():
-        raise typer.BadParameter(f"{str(path)!r} is not a file", param_hint="--csv")
-    with open(path, newline="") as handle:
-        rows = list(csv.reader(handle))
+    try:
+        rows = read_csv_rows(path)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--csv") from None
     if len(rows) < 2:
         raise typer.BadParameter("needs a header and at least one row", param_hint="--csv")
     header = [h.strip() for h in rows[0]]
@@ -204,14 +209,30 @@ def _read_q(path: Path) -> np.ndarray:
             i, j = header.index("q1_per_m"), header.index("q2_per_m")
         else:
             i, j = 0, 1
-        q = np.array([[float(r[i]), float(r[j])] for r in rows[1:] if r])
+        q = np.array([[float(r[i]), float(r[j])] for r in rows[1:]])
     except (ValueError, IndexError) as error:
         raise typer.BadParameter(
             "rows must hold two curvatures (1/m), columns q1_per_m,q2_per_m or the first two: "
             f"{error}",
             param_hint="--csv",
         ) from error
+    if not np.any(np.all(np.isfinite(q), axis=1)):
+        raise typer.BadParameter(
+            f"no row of {str(path)!r} has two finite curvatures: nothing to render",
+            param_hint="--csv",
+        )
     return q
+
+
+def _distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | None]) -> None:
+    """Refuses an output that is an input (or another output), or a folder (one line, exit 2)."""
+    for name, path in outputs.items():
+        if path is not None and path.is_dir():
+            raise typer.BadParameter(f"{str(path)!r} is a folder; give a file name", name)
+    try:
+        check_outputs(outputs, inputs)
+    except OutputError as error:
+        raise typer.BadParameter(str(error), param_hint=next(iter(outputs))) from None
 
 
 def render(
@@ -285,11 +306,19 @@ def render(
     if output.suffix.lower() not in (".mp4", ".avi", ".mkv", ".mov"):
         raise typer.BadParameter("must end in .mp4, .avi, .mkv or .mov", param_hint="OUTPUT")
     base_uv = _numbers(base, 2, "--base", "two pixel coordinates U,V")
+    wav = Path(str(output) + ".wav") if audio is Audio.wav else None
+    _distinct({"OUTPUT": output, "--truth": truth, "clicks WAV": wav}, {"--csv": csv_path})
     schedule = Trapezoid(period=period, delay=delay, cycles=cycles)
     if csv_path is not None:
         q = _read_q(csv_path)
     else:
         count = round((delay + cycles * period) * fps)
+        if count > MAX_FRAMES:
+            raise typer.BadParameter(
+                f"(--delay + --cycles x --period) x --fps = {count:.3g} frames; at most "
+                f"{MAX_FRAMES} are rendered: fewer cycles or a lower frame rate",
+                param_hint="--cycles/--fps",
+            )
         times = np.arange(count) / fps
         sign = -1.0 if negative else 1.0
         q = rendering.realistic_trajectory(times, schedule, bending=(sign * 1.92, sign * 1.92))
@@ -309,7 +338,7 @@ def render(
     except ValueError as error:
         raise typer.BadParameter(str(error), param_hint="OUTPUT") from error
     if truth is not None:
-        with open(truth, "w", newline="") as handle:
+        with atomic_open(truth, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(["time_s", "q1_per_m", "q2_per_m"])
             for t, (q1, q2) in zip(result.times, result.q, strict=True):
@@ -359,6 +388,7 @@ def fold(
         raise typer.BadParameter(f"must be in [8, 100000], got {points}", param_hint="--points")
     if not math.isfinite(t0):
         raise typer.BadParameter(f"must be finite (s), got {t0!r}", param_hint="--t0")
+    _distinct({"--output": output, "--figure": figure}, {"CURVATURES": curvatures})
     try:
         data = video.read_curvatures(curvatures)
     except ValueError as error:
@@ -367,8 +397,7 @@ def fold(
         fit = folding.fold(data.time, data.q, period=period, t0=t0, order=order, grid=points)
     except ValueError as error:
         raise typer.BadParameter(str(error), param_hint="CURVATURES") from error
-    output.parent.mkdir(parents=True, exist_ok=True)
-    with open(output, "w", newline="") as handle:
+    with atomic_open(output, "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(
             [

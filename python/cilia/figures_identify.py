@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from cilia._io import atomic_open
 from cilia.identify import IdentificationReport
 from cilia.params import CiliumParams
 
@@ -30,9 +31,9 @@ _COLORS = ("tab:blue", "tab:orange")
 
 def _save(figure: Figure, path: str | Path, dpi: int) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(figure)
-    figure.savefig(path, dpi=dpi)
+    with atomic_open(path, "wb") as f:
+        figure.savefig(f, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png")
     return path
 
 

@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
 from cilia import pcc
+from cilia._io import atomic_open
 from cilia.fold import FoldResult
 from cilia.simulation import Trapezoid
 from cilia.video import Calibration, FrameMeasurement
@@ -40,9 +41,9 @@ class _Curvatures(Protocol):
 
 def _save(figure: Figure, path: str | Path, dpi: int) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(figure)
-    figure.savefig(path, dpi=dpi)
+    with atomic_open(path, "wb") as f:
+        figure.savefig(f, dpi=dpi, format=path.suffix.lstrip(".").lower() or "png")
     return path
 
 

@@ -206,10 +206,16 @@ class CiliumParams:
     def load(cls, path: str | Path) -> CiliumParams:
         """Reads parameters from a TOML file."""
         p = Path(path)
+        if p.is_dir():
+            raise ValueError(f"parameter file {p} is a folder, not a TOML file")
         try:
             data = tomllib.loads(p.read_text("utf-8"))
         except FileNotFoundError:
             raise ValueError(f"parameter file {p} does not exist") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"parameter file {p} is not UTF-8 text (binary data?)") from None
+        except OSError as e:
+            raise ValueError(f"parameter file {p} cannot be read: {e.strerror}") from None
         except tomllib.TOMLDecodeError as e:
             raise ValueError(f"parameter file {p} is not valid TOML: {e}") from None
         return cls.from_dict(data)

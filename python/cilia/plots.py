@@ -27,11 +27,16 @@ MM = 1e3  # metres to millimetres for axes
 def save_figure(fig: Figure, path: str | Path, dpi: int = 150) -> Path:
     """Saves a figure atomically (format from the suffix) and closes it."""
     p = Path(path)
-    buf = io.BytesIO()
-    fig.savefig(buf, format=p.suffix.lstrip(".") or "png", dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    atomic_write_bytes(p, buf.getvalue())
+    atomic_write_bytes(p, figure_bytes(fig, p.suffix.lstrip(".") or "png", dpi))
     return p
+
+
+def figure_bytes(fig: Figure, fmt: str = "png", dpi: int = 150) -> bytes:
+    """A figure as the bytes of an image file (``fmt``: png, svg, pdf), and closes it."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def last_cycle(result: SimulationResult) -> slice:

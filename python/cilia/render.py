@@ -17,6 +17,7 @@ segments to about 1.92 rad (110 degrees) and rest straight for 40 % of every per
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import warnings
@@ -31,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
 from cilia import pcc
+from cilia._io import atomic_path, temporary_path
 from cilia.simulation import Trapezoid
 from cilia.sync import write_wav
 from cilia.video import Calibration
@@ -546,48 +548,57 @@ def render_video(
             f"codec must be a 4-character FourCC, or path must end in one of {sorted(_CODECS)}; "
             f"got path suffix {path.suffix!r}, codec {codec!r}"
         )
-    frames_path = path if audio != "mux" else path.with_name(f".{path.stem}.video{path.suffix}")
+    if path.is_dir():
+        raise ValueError(f"{str(path)!r} is a folder; give a video file name")
     width, height = scene.size
-    writer = cv2.VideoWriter(
-        str(frames_path), cv2.VideoWriter_fourcc(*fourcc), fps, (width, height), False
-    )
-    if not writer.isOpened():
-        raise ValueError(f"OpenCV cannot write {fourcc!r} video to {str(path)!r}")
-    rng = np.random.default_rng(seed)
-    bank = _NoiseBank((height, width), rng) if scene.noise > 0.0 else None
-    try:
-        for row in q:
-            writer.write(scene._compose(row, bank.sample() if bank is not None else None))
-    finally:
-        writer.release()
+    # Every file is written under a temporary name and renamed into place once complete, so an
+    # interrupted render leaves neither a truncated video nor temporary files behind.
+    with contextlib.ExitStack() as stack:
+        frames_path = stack.enter_context(
+            temporary_path(path) if audio == "mux" else atomic_path(path)
+        )
+        writer = cv2.VideoWriter(
+            str(frames_path), cv2.VideoWriter_fourcc(*fourcc), fps, (width, height), False
+        )
+        if not writer.isOpened():
+            raise ValueError(f"OpenCV cannot write {fourcc!r} video to {str(path)!r}")
+        rng = np.random.default_rng(seed)
+        bank = _NoiseBank((height, width), rng) if scene.noise > 0.0 else None
+        try:
+            for row in q:
+                writer.write(scene._compose(row, bank.sample() if bank is not None else None))
+        finally:
+            writer.release()
 
-    times = np.arange(q.shape[0]) / fps
-    duration = q.shape[0] / fps
-    clicks = np.empty(0)
-    audio_path: Path | None = None
-    if audio != "none":
-        assert schedule is not None
-        clicks = schedule.switch_times(0.0, duration)
-        track = click_track(clicks, duration, audio_rate, seed=seed)
-        if audio == "wav":
-            audio_path = write_wav(path.with_suffix(path.suffix + ".wav"), track, audio_rate)
-        else:
-            import av  # imported here: PyAV is only needed for muxing
-
-            try:
-                _mux_audio(frames_path, path, track, audio_rate)
-                frames_path.unlink()
-                audio_path = path
-            except (av.error.FFmpegError, ValueError) as error:
-                # Keep the video as OpenCV wrote it and the clicks beside it.
-                os.replace(frames_path, path)
+        times = np.arange(q.shape[0]) / fps
+        duration = q.shape[0] / fps
+        clicks = np.empty(0)
+        audio_path: Path | None = None
+        if audio != "none":
+            assert schedule is not None
+            clicks = schedule.switch_times(0.0, duration)
+            track = click_track(clicks, duration, audio_rate, seed=seed)
+            if audio == "wav":
                 audio_path = write_wav(path.with_suffix(path.suffix + ".wav"), track, audio_rate)
-                warnings.warn(
-                    f"muxing audio into {str(path)!r} failed ({error}); clicks written to "
-                    f"{str(audio_path)!r} instead",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
+            else:
+                import av  # imported here: PyAV is only needed for muxing
+
+                try:
+                    with atomic_path(path) as muxed:
+                        _mux_audio(frames_path, muxed, track, audio_rate)
+                    audio_path = path
+                except (av.error.FFmpegError, ValueError) as error:
+                    # Keep the video as OpenCV wrote it and the clicks beside it.
+                    os.replace(frames_path, path)
+                    audio_path = write_wav(
+                        path.with_suffix(path.suffix + ".wav"), track, audio_rate
+                    )
+                    warnings.warn(
+                        f"muxing audio into {str(path)!r} failed ({error}); clicks written to "
+                        f"{str(audio_path)!r} instead",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
     return RenderResult(
         path=path,
         times=times,

@@ -1,8 +1,9 @@
 """A self-contained HTML report with its figures (PNG + SVG) and tables (CSV + JSON).
 
-Everything is first written into a staging folder beside the target and then swapped into
-place, so a reader never sees a half-written report and an interrupted run leaves the previous
-report untouched.
+The report is written as a cilia output folder (:func:`cilia._io.write_folder`): every file is
+staged and renamed into place, ``index.html`` last; an earlier report there is replaced as a
+whole (only the files it wrote), anything else in the folder is left alone, and a non-empty
+folder that is not a cilia output is refused.
 """
 
 from __future__ import annotations
@@ -13,15 +14,14 @@ import html
 import io
 import json
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+
+from cilia._io import check_output_folder, write_folder
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -178,27 +178,21 @@ class Report:
         )
 
     def write(self, out: str | Path, summary: dict[str, Any] | None = None) -> Path:
-        """Writes ``index.html``, the figures, tables and ``results.json`` into ``out``
-        (replacing any previous report there only once everything is written)."""
-        target = Path(out).resolve()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-        try:
-            for rel, content in self.files.items():
-                p = staging / rel
-                p.parent.mkdir(parents=True, exist_ok=True)
-                p.write_bytes(content)
-            results = {"tables": self.data, **(_jsonable(summary) if summary else {})}
-            (staging / "results.json").write_text(json.dumps(results, indent=2), "utf-8")
-            (staging / "index.html").write_text(self.html(), "utf-8")
-            old = None
-            if target.exists():
-                old = target.with_name(f".{target.name}.old-{os.getpid()}")
-                os.replace(target, old)
-            os.replace(staging, target)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
+        """Writes ``index.html``, the figures, tables and ``results.json`` into ``out``.
+
+        Raises
+        ------
+        cilia._io.OutputError
+            ``out`` is a file, or a non-empty folder that is not an earlier cilia output.
+        """
+        results = {"tables": self.data, **(_jsonable(summary) if summary else {})}
+        files = dict(self.files)
+        files["results.json"] = json.dumps(results, indent=2).encode("utf-8")
+        files["index.html"] = self.html().encode("utf-8")
+        target = write_folder(out, files, kind="report")
         return target / "index.html"
+
+    @staticmethod
+    def check(out: str | Path) -> None:
+        """Raises :class:`cilia._io.OutputError` now if :meth:`write` would refuse ``out``."""
+        check_output_folder(out)

@@ -40,6 +40,7 @@ import numpy as np
 
 from cilia import experiments as ex
 from cilia import figures_paper
+from cilia._io import check_outputs
 from cilia.params import CiliumParams
 from cilia.report import Report
 from cilia.simulation import TipLoop, Trapezoid
@@ -235,7 +236,9 @@ def reproduce(
     Parameters
     ----------
     output : path
-        Report folder (replaced atomically when the report is complete).
+        Report folder: new, empty, or an earlier cilia report (of which only the files it
+        wrote are replaced, each atomically, once the study is complete). Anything else is
+        refused before the study starts (:func:`cilia._io.check_output_folder`).
     settings : StudySettings, optional
         Default: the full study; ``StudySettings.quick()`` for a smaller one.
     video : path, optional
@@ -254,8 +257,15 @@ def reproduce(
         prior = CiliumParams.load(config)
     else:
         prior = CiliumParams.default()
-    if video is not None and not Path(video).exists():
-        raise ValueError(f"video {video} does not exist")
+    if video is not None and not Path(video).is_file():
+        raise ValueError(f"video {video} is not a file")
+    # Refuse a bad output folder now, not after minutes of study.
+    Report.check(output)
+    check_outputs(
+        {"output": output},
+        {"video": video, "config": config if not isinstance(config, CiliumParams) else None},
+        folders=("output",),
+    )
     synthetic = video is None
     names = (["film the true cilium"] if synthetic else []) + [
         "extract curvatures",

@@ -16,6 +16,7 @@ commanded acceleration. The ``'robust'`` law (feed-forward on the reference + PI
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -413,12 +414,24 @@ class SimulationResult:
         """Writes all arrays to a compressed ``.npz`` (atomically)."""
         p = Path(path)
         with atomic_open(p, "wb") as f:
-            np.savez_compressed(f, **self.arrays())
+            f.write(self.npz_bytes())
         return p
+
+    def npz_bytes(self) -> bytes:
+        """The arrays as the bytes of a compressed ``.npz`` file."""
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **self.arrays())
+        return buf.getvalue()
 
     def save_csv(self, path: str | Path) -> Path:
         """Writes the arrays as CSV columns (``q1, q2, ...``), atomically."""
         p = Path(path)
+        with atomic_open(p, "wb") as f:
+            f.write(self.csv_bytes())
+        return p
+
+    def csv_bytes(self) -> bytes:
+        """The arrays as the bytes of a CSV file with columns ``time, q1, q2, ...``."""
         cols: list[tuple[str, Array]] = []
         for name, a in self.arrays().items():
             a = np.asarray(a)
@@ -428,9 +441,9 @@ class SimulationResult:
                 cols += [(f"{name}{i + 1}", a[:, i]) for i in range(a.shape[1])]
         header = ",".join(n for n, _ in cols)
         data = np.column_stack([c.astype(np.float64) for _, c in cols])
-        with atomic_open(p, "w", newline="") as f:
-            np.savetxt(f, data, delimiter=",", header=header, comments="", fmt="%.10g")
-        return p
+        buf = io.StringIO()
+        np.savetxt(buf, data, delimiter=",", header=header, comments="", fmt="%.10g")
+        return buf.getvalue().encode("utf-8")
 
 
 def _steps(period: float | None, dt: float, name: str) -> int:

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal
 
+from cilia._io import atomic_open
 from cilia.simulation import Trapezoid
 
 __all__ = [
@@ -173,7 +174,7 @@ def write_wav(path: str | Path, samples: ArrayLike, rate: int) -> Path:
     data = np.clip(np.asarray(samples, dtype=float).ravel(), -1.0, 1.0)
     pcm = np.round(data * 32767.0).astype("<i2")
     path = Path(path)
-    with wave.open(str(path), "wb") as handle:
+    with atomic_open(path, "wb") as f, wave.open(f, "wb") as handle:
         handle.setnchannels(1)
         handle.setsampwidth(2)
         handle.setframerate(int(rate))

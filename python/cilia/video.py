@@ -47,6 +47,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from cilia import pcc
+from cilia._io import read_csv_rows
 
 __all__ = [
     "CSV_COLUMNS",
@@ -1664,27 +1665,26 @@ def read_curvatures(path: str | Path) -> ExtractionResult:
         raise ValueError(f"curvature file {str(path)!r} is not a file")
     rows = _Rows(None)
     summary = ExtractionSummary(output=path)
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        if header is None or tuple(header[: len(CSV_COLUMNS)]) != CSV_COLUMNS:
-            raise ValueError(f"{str(path)!r} is not a curvature CSV (header {CSV_COLUMNS})")
-        for number, record in enumerate(reader, start=2):
-            try:
-                flags = FrameFlag.parse(record[9]) if len(record) > 9 else FrameFlag.OK
-                measurement = FrameMeasurement(
-                    q=np.array([float(record[2]), float(record[3])]),
-                    rms=np.array([float(record[4]), float(record[5])]),
-                    points=(int(record[6]), int(record[7])),
-                    length_ratio=float(record[8]),
-                    flags=flags,
-                )
-                rows.add(int(record[0]), float(record[1]), measurement)
-            except (ValueError, IndexError, KeyError) as error:
-                raise ValueError(f"{str(path)!r} line {number}: bad row ({error})") from error
-            summary.frames += 1
-            summary.measured += int(measurement.ok)
-            for flag in FrameFlag:
-                if flag and flag in flags:
-                    summary.failures[flag.name] = summary.failures.get(flag.name, 0) + 1
+    reader = iter(read_csv_rows(path))  # binary or malformed CSV: a ValueError
+    header = next(reader, None)
+    if header is None or tuple(header[: len(CSV_COLUMNS)]) != CSV_COLUMNS:
+        raise ValueError(f"{str(path)!r} is not a curvature CSV (header {CSV_COLUMNS})")
+    for number, record in enumerate(reader, start=2):
+        try:
+            flags = FrameFlag.parse(record[9]) if len(record) > 9 else FrameFlag.OK
+            measurement = FrameMeasurement(
+                q=np.array([float(record[2]), float(record[3])]),
+                rms=np.array([float(record[4]), float(record[5])]),
+                points=(int(record[6]), int(record[7])),
+                length_ratio=float(record[8]),
+                flags=flags,
+            )
+            rows.add(int(record[0]), float(record[1]), measurement)
+        except (ValueError, IndexError, KeyError) as error:
+            raise ValueError(f"{str(path)!r} line {number}: bad row ({error})") from error
+        summary.frames += 1
+        summary.measured += int(measurement.ok)
+        for flag in FrameFlag:
+            if flag and flag in flags:
+                summary.failures[flag.name] = summary.failures.get(flag.name, 0) + 1
     return rows.result(None, summary)
