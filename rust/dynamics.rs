@@ -20,6 +20,8 @@ pub enum ModelError {
     NonFiniteInput,
     /// The mass matrix was not positive definite (only with invalid parameters).
     SingularMassMatrix,
+    /// The inputs are finite but so large that the model's terms overflow (e.g. `|q| ~ 1e300`).
+    Overflow,
 }
 
 impl fmt::Display for ModelError {
@@ -27,6 +29,10 @@ impl fmt::Display for ModelError {
         match self {
             Self::NonFiniteInput => write!(f, "non-finite curvature, rate or pressure"),
             Self::SingularMassMatrix => write!(f, "mass matrix is not positive definite"),
+            Self::Overflow => write!(
+                f,
+                "curvature, rate or pressure so large that the model overflows"
+            ),
         }
     }
 }
@@ -181,6 +187,9 @@ pub fn forward_dynamics(
         - elastic_force(params, q)
         - damping_matrix(params, q) * qd
         - mass.gravity;
+    if !(mass.m.iter().all(|v| v.is_finite()) && all_finite(&force)) {
+        return Err(ModelError::Overflow);
+    }
     solve_spd(&mass.m, &force).ok_or(ModelError::SingularMassMatrix)
 }
 

@@ -95,12 +95,71 @@ pub fn state_derivative(
     })
 }
 
+/// Largest bending angle `|q_i L_i|` (rad) a sane state has: four full turns. Beyond it the
+/// integration has exploded (an unstable step) or the input is absurd.
+pub const MAX_BEND: f64 = 8.0 * core::f64::consts::PI;
+
+/// Largest bending rate `|q̇_i L_i|` (rad/s) a sane state has; a 1-mm cilium in glycerol moves at
+/// tens of rad/s, and an exploding RK4 step passes this within a few steps.
+pub const MAX_BEND_RATE: f64 = 1e5;
+
+/// Why one integration step failed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepError {
+    /// `dt` is not finite and > 0.
+    InvalidStep,
+    /// The dynamics could not be evaluated (non-finite input, singular mass matrix).
+    Model(ModelError),
+    /// The step produced a non-finite state.
+    NonFinite,
+    /// The step produced a state beyond [`MAX_BEND`] or [`MAX_BEND_RATE`]: the step is beyond
+    /// RK4's stability limit ([`stable_step`] says which would work) or the input is absurd.
+    Exploded,
+}
+
+impl core::fmt::Display for StepError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::InvalidStep => write!(f, "dt must be finite and > 0 (s)"),
+            Self::Model(e) => write!(f, "dynamics: {e}"),
+            Self::NonFinite => write!(f, "the step produced a non-finite state"),
+            Self::Exploded => write!(
+                f,
+                "the step produced a state beyond {MAX_BEND:.1} rad or {MAX_BEND_RATE:e} rad/s \
+                 per segment: dt is likely beyond RK4's stability limit (see stable_step)"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for StepError {}
+
+impl From<ModelError> for StepError {
+    fn from(e: ModelError) -> Self {
+        Self::Model(e)
+    }
+}
+
+/// Whether `x` is finite and within [`MAX_BEND`] and [`MAX_BEND_RATE`] for segment lengths
+/// `length`.
+#[inline]
+pub fn is_sane(x: &State, length: &[f64; 2]) -> bool {
+    x.is_finite()
+        && (0..2).all(|i| {
+            (x.q[i] * length[i]).abs() <= MAX_BEND && (x.qd[i] * length[i]).abs() <= MAX_BEND_RATE
+        })
+}
+
 /// One classical RK4 step of length `dt` with the pressure held constant (zero-order hold).
+///
+/// Never returns a non-finite or exploded state: a bad `dt`, a failed dynamics evaluation, a
+/// non-finite result and a state beyond [`MAX_BEND`]/[`MAX_BEND_RATE`] are typed errors.
 ///
 /// # Example
 /// ```
 /// use nalgebra::Vector2;
-/// use cilia::integrate::{rk4_step, State};
+/// use cilia::integrate::{rk4_step, State, StepError};
 /// let p = cilia::CiliumParams::nominal();
 /// let mut x = State::default();
 /// for _ in 0..40_000 {
@@ -108,6 +167,9 @@ pub fn state_derivative(
 /// }
 /// // After 2 s (25 time constants) the cilium sits at q = A P / K.
 /// assert!((x.q[0] - p.area[0] * 60e3 / p.stiffness[0]).abs() < 1e-6 * x.q[0]);
+/// // A negative step, or one far beyond the stability limit, is an error, never NaN.
+/// assert_eq!(rk4_step(&p, &x, &Vector2::zeros(), -5e-5), Err(StepError::InvalidStep));
+/// assert!(rk4_step(&p, &x, &Vector2::zeros(), 1e3).is_err());
 /// ```
 #[inline]
 pub fn rk4_step(
@@ -115,8 +177,18 @@ pub fn rk4_step(
     x: &State,
     pressure: &Vector2<f64>,
     dt: f64,
-) -> Result<State, ModelError> {
-    rk4(x, 0.0, dt, |_, s| state_derivative(params, s, pressure))
+) -> Result<State, StepError> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(StepError::InvalidStep);
+    }
+    let next = rk4(x, 0.0, dt, |_, s| state_derivative(params, s, pressure))?;
+    if !next.is_finite() {
+        return Err(StepError::NonFinite);
+    }
+    if !is_sane(&next, &params.length) {
+        return Err(StepError::Exploded);
+    }
+    Ok(next)
 }
 
 /// Jacobian `∂ẋ/∂x` (4×4) at `x` of the dynamics driven by `pressure(x)` (a held pressure, or
@@ -188,6 +260,27 @@ fn rk4_step_limit(lambda: Complex<f64>) -> f64 {
         }
     }
     lo
+}
+
+/// Whether an RK4 step `dt` is stable at `x` for the dynamics driven by `pressure(x)`: every
+/// decaying mode of the linearized dynamics has `|R(dt·λ)| ≤ 1`. Much cheaper than
+/// [`stable_step_with`] (no search for the boundary), for checks along a run.
+pub fn step_is_stable(
+    params: &CiliumParams,
+    x: &State,
+    dt: f64,
+    pressure: impl FnMut(&State) -> Option<Vector2<f64>>,
+) -> Result<bool, ModelError> {
+    let a = linearize(params, x, pressure)?;
+    if !a.iter().all(|v| v.is_finite()) {
+        return Err(ModelError::NonFiniteInput);
+    }
+    let eig = a.complex_eigenvalues();
+    let growth_tol = 1e-9 * eig.iter().map(magnitude).fold(0.0, f64::max);
+    Ok(eig
+        .iter()
+        .filter(|l| l.re <= growth_tol)
+        .all(|l| rk4_amplification(*l * dt) <= 1.0 + 1e-12))
 }
 
 /// The stability estimate of the linearized dynamics at one state.

@@ -28,7 +28,9 @@ pub struct ClikConfig {
     pub singular_threshold: f64,
     /// Largest internal integration step (s); longer intervals between calls are sub-stepped.
     pub max_step: f64,
-    /// Most sub-steps one call may take before it reports [`ReferenceError::StepTooLong`].
+    /// Most sub-steps one call may take before it reports [`ReferenceError::StepTooLong`]: a
+    /// bound on the work of one update (64 rate evaluations, ~10 µs), so that a gap in the
+    /// update times cannot make one update overrun a real-time loop.
     pub max_substeps: usize,
 }
 
@@ -38,8 +40,16 @@ impl Default for ClikConfig {
             kappa: 10.0,
             singular_threshold: 0.02,
             max_step: 2e-3,
-            max_substeps: 10_000,
+            max_substeps: 64,
         }
+    }
+}
+
+impl ClikConfig {
+    /// Longest interval between two updates the reference integrates (s):
+    /// `max_substeps · max_step`, 0.128 s by default (controllers at ≥ 8 Hz).
+    pub fn max_interval(&self) -> f64 {
+        self.max_step * self.max_substeps as f64
     }
 }
 
@@ -77,8 +87,15 @@ pub struct ReferenceSample {
 pub enum ReferenceError {
     /// Time went backwards between two calls.
     TimeWentBackwards,
-    /// The interval since the last call needs more than `max_substeps` sub-steps.
-    StepTooLong,
+    /// The interval since the last call needs more than `max_substeps` sub-steps. The reference
+    /// is left as it was: restart it at the measured state (the controller's `start`) after a
+    /// pause, or update more often.
+    StepTooLong {
+        /// The interval since the last update (s).
+        interval: f64,
+        /// [`ClikConfig::max_interval`] (s).
+        limit: f64,
+    },
     /// The reference became non-finite (only with invalid settings or paths).
     NonFinite,
 }
@@ -87,7 +104,13 @@ impl core::fmt::Display for ReferenceError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Self::TimeWentBackwards => write!(f, "controller time went backwards"),
-            Self::StepTooLong => write!(f, "interval since the last controller update is too long"),
+            Self::StepTooLong { interval, limit } => write!(
+                f,
+                "the {interval:.4} s since the last controller update exceed the {limit:.4} s \
+                 the reference integrates in one update; restart the controller at the \
+                 measured state after a pause (start(); reset() from Python), or update it \
+                 more often"
+            ),
             Self::NonFinite => write!(f, "reference became non-finite"),
         }
     }
@@ -254,7 +277,10 @@ pub fn clik_advance<P: TipPath + ?Sized>(
     }
     let steps_f = libm::ceil(span / cfg.max_step);
     if steps_f.is_nan() || steps_f > cfg.max_substeps as f64 {
-        return Err(ReferenceError::StepTooLong);
+        return Err(ReferenceError::StepTooLong {
+            interval: span,
+            limit: cfg.max_interval(),
+        });
     }
     let steps = (steps_f as usize).max(1);
     let h = span / steps as f64;

@@ -15,7 +15,8 @@
 use crate::control::{ControlError, ControlOutput, Controller};
 use crate::dynamics::ModelError;
 use crate::integrate::{
-    rk4, stable_step, stable_step_with, state_derivative, Axpy, State, StepLimit,
+    rk4, stable_step, stable_step_with, state_derivative, step_is_stable, Axpy, State, StepLimit,
+    MAX_BEND, MAX_BEND_RATE,
 };
 use crate::kinematics::tip;
 use crate::metrics::{convergence_time, error_stats, last_cycle_start, swept_area};
@@ -23,6 +24,21 @@ use crate::params::{CiliumParams, ParamError};
 use crate::reference::ReferenceSample;
 use core::fmt;
 use nalgebra::Vector2;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Default memory budget of an in-memory record (bytes): 2 GiB. A run whose record would need
+/// more is refused before it starts ([`SimulationErrorKind::RecordTooLarge`]); record less
+/// often, or stream the record with [`simulate_into`] and a [`Recorder`] that writes it out.
+pub const DEFAULT_MEMORY_BUDGET: usize = 2 << 30;
+
+/// Plant steps between two checks of RK4's stability along a run (besides the one at `t = 0`):
+/// the stiffness of the linearized dynamics changes with the state, so a step that is stable
+/// where a run starts may not be where it goes (DESIGN.md §4).
+pub const STABILITY_CHECK_EVERY: usize = 256;
+
+/// The observer of [`simulate_observed`] is called at least every this many plant steps, so
+/// that a run can be cancelled promptly (1024 steps take well under a millisecond).
+pub const OBSERVE_EVERY: usize = 1024;
 
 /// When the controller acts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,6 +70,10 @@ pub struct SimulationConfig {
     pub max_bend: f64,
     /// Divergence threshold on each bending rate `|q̇_i L_i|` (rad/s).
     pub max_bend_rate: f64,
+    /// Largest in-memory record (bytes) [`simulate`] accepts; see [`DEFAULT_MEMORY_BUDGET`].
+    pub memory_budget: usize,
+    /// Plant steps between stability checks along the run; 0 checks only at `t = 0`.
+    pub stability_check_every: usize,
 }
 
 impl SimulationConfig {
@@ -65,9 +85,22 @@ impl SimulationConfig {
             control: ControlTiming::Sampled(1),
             record_every: 1,
             valve_time_constant: 0.0,
-            max_bend: 8.0 * core::f64::consts::PI,
-            max_bend_rate: 1e5,
+            max_bend: MAX_BEND,
+            max_bend_rate: MAX_BEND_RATE,
+            memory_budget: DEFAULT_MEMORY_BUDGET,
+            stability_check_every: STABILITY_CHECK_EVERY,
         }
+    }
+
+    /// Samples an in-memory record of this run holds (every `record_every` steps, plus the
+    /// first and the last).
+    pub fn recorded_samples(&self) -> usize {
+        self.steps() / self.record_every.max(1) + 2
+    }
+
+    /// Bytes of an in-memory record of this run ([`Sample`]s).
+    pub fn record_bytes(&self) -> f64 {
+        self.recorded_samples() as f64 * core::mem::size_of::<Sample>() as f64
     }
 
     /// Number of plant steps.
@@ -146,10 +179,22 @@ pub enum SimulationErrorKind {
     },
     /// The plant's parameters are invalid.
     InvalidParams(ParamError),
+    /// The in-memory record would exceed the memory budget.
+    RecordTooLarge {
+        /// Samples it would hold.
+        samples: usize,
+        /// Bytes it would need.
+        bytes: f64,
+        /// The budget (bytes).
+        budget: usize,
+    },
     /// The initial state is not finite.
     NonFiniteInitialState,
-    /// `dt` is beyond RK4's stability limit at the initial state.
+    /// `dt` is beyond RK4's stability limit at the initial state or, checked along the run,
+    /// at a later one.
     StepTooLarge {
+        /// Time of the state where the step is unstable (s); 0 for the initial state.
+        time: f64,
         /// The requested step (s).
         dt: f64,
         /// The stability estimate.
@@ -196,13 +241,36 @@ impl fmt::Display for SimulationErrorKind {
                 write!(f, "{field} must be {requirement}")
             }
             Self::InvalidParams(e) => write!(f, "invalid plant parameters: {e}"),
-            Self::NonFiniteInitialState => write!(f, "initial state must be finite"),
-            Self::StepTooLarge { dt, limit } => write!(
+            Self::RecordTooLarge {
+                samples,
+                bytes,
+                budget,
+            } => write!(
                 f,
-                "dt = {dt:.3e} s exceeds RK4's stability limit {:.3e} s at the initial state \
-                 (stiffest mode {:.3e} 1/s); use dt <= {:.3e} s",
-                limit.boundary, limit.fastest_rate, limit.recommended
+                "the record of this run would hold {samples} samples, {:.3} GB, beyond the \
+                 memory budget of {:.3} GB: record less often (a longer record period), stream \
+                 the record to a file, or raise the budget",
+                bytes / 1e9,
+                *budget as f64 / 1e9
             ),
+            Self::NonFiniteInitialState => write!(f, "initial state must be finite"),
+            Self::StepTooLarge { time, dt, limit } => {
+                write!(
+                    f,
+                    "dt = {dt:.3e} s exceeds RK4's stability limit {:.3e} s ",
+                    limit.boundary
+                )?;
+                if *time == 0.0 {
+                    write!(f, "at the initial state")?;
+                } else {
+                    write!(f, "at the state reached at t = {time:.6} s")?;
+                }
+                write!(
+                    f,
+                    " (stiffest mode {:.3e} 1/s); use dt <= {:.3e} s",
+                    limit.fastest_rate, limit.recommended
+                )
+            }
             Self::Diverged { time, dt, limit } => {
                 write!(
                     f,
@@ -276,6 +344,22 @@ enum StepError {
     Control(f64, ControlError),
 }
 
+/// Where a run's samples go: [`Trajectory`] keeps them in memory; a recorder that writes them
+/// to a file keeps a long run's memory constant.
+pub trait Recorder {
+    /// Takes the next sample; returning `false` stops the run with
+    /// [`SimulationErrorKind::Cancelled`] (e.g. the file could not be written).
+    fn record(&mut self, sample: Sample) -> bool;
+}
+
+impl Recorder for Trajectory {
+    #[inline]
+    fn record(&mut self, sample: Sample) -> bool {
+        self.samples.push(sample);
+        true
+    }
+}
+
 /// Runs `controller` on `plant` from `x0` at `t = 0`.
 ///
 /// # Example
@@ -300,58 +384,106 @@ pub fn simulate<C: Controller>(
     simulate_observed(plant, controller, x0, cfg, |_| true)
 }
 
-/// [`simulate`] with an observer called with the completed fraction about a hundred times per
-/// run (for progress bars); when it returns `false` the run stops with
-/// [`SimulationErrorKind::Cancelled`] and keeps its record.
+/// [`simulate`] with an observer called with the completed fraction at least every
+/// [`OBSERVE_EVERY`] plant steps and about a hundred times per run (for progress bars and
+/// cancellation); when it returns `false` the run stops with [`SimulationErrorKind::Cancelled`]
+/// and keeps its record.
+///
+/// The record is sized before the run starts: one beyond `cfg.memory_budget` is refused with
+/// [`SimulationErrorKind::RecordTooLarge`] (nothing is allocated).
 pub fn simulate_observed<C: Controller>(
     plant: &CiliumParams,
     controller: &C,
     x0: State,
     cfg: &SimulationConfig,
-    mut observer: impl FnMut(f64) -> bool,
+    observer: impl FnMut(f64) -> bool,
 ) -> Result<Trajectory, Box<SimulationError>> {
-    let fail = |kind, partial| Box::new(SimulationError { kind, partial });
+    let fail = |kind| {
+        Box::new(SimulationError {
+            kind,
+            partial: Trajectory::default(),
+        })
+    };
     if let Err(kind) = cfg.validate() {
-        return Err(fail(kind, Trajectory::default()));
+        return Err(fail(kind));
+    }
+    let samples = cfg.recorded_samples();
+    let too_large = SimulationErrorKind::RecordTooLarge {
+        samples,
+        bytes: cfg.record_bytes(),
+        budget: cfg.memory_budget,
+    };
+    if cfg.record_bytes() > cfg.memory_budget as f64 {
+        return Err(fail(too_large));
+    }
+    let mut record = Trajectory::default();
+    if record.samples.try_reserve_exact(samples).is_err() {
+        return Err(fail(too_large));
+    }
+    match simulate_into(plant, controller, x0, cfg, &mut record, observer) {
+        Ok(()) => Ok(record),
+        Err(mut e) => {
+            e.partial = record;
+            Err(e)
+        }
+    }
+}
+
+/// Runs `controller` on `plant` from `x0` at `t = 0`, handing every recorded sample to
+/// `recorder` (memory is then whatever the recorder keeps). `observer` as in
+/// [`simulate_observed`]. On failure the error's `partial` is empty: the recorder has the
+/// samples up to the failure.
+pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
+    plant: &CiliumParams,
+    controller: &C,
+    x0: State,
+    cfg: &SimulationConfig,
+    recorder: &mut R,
+    mut observer: impl FnMut(f64) -> bool,
+) -> Result<(), Box<SimulationError>> {
+    let fail = |kind| {
+        Box::new(SimulationError {
+            kind,
+            partial: Trajectory::default(),
+        })
+    };
+    if let Err(kind) = cfg.validate() {
+        return Err(fail(kind));
     }
     if let Err(e) = plant.validate() {
-        return Err(fail(
-            SimulationErrorKind::InvalidParams(e),
-            Trajectory::default(),
-        ));
+        return Err(fail(SimulationErrorKind::InvalidParams(e)));
     }
     if !x0.is_finite() {
-        return Err(fail(
-            SimulationErrorKind::NonFiniteInitialState,
-            Trajectory::default(),
-        ));
+        return Err(fail(SimulationErrorKind::NonFiniteInitialState));
     }
     let n = cfg.steps();
-    let mut record = Trajectory {
-        samples: Vec::with_capacity(n / cfg.record_every + 2),
-    };
     let control_error = |time, error| SimulationErrorKind::Control { time, error };
     let tau = cfg.valve_time_constant;
 
     let mut state = match controller.start(0.0, &x0.q, &x0.qd) {
         Ok(s) => s,
-        Err(e) => return Err(fail(control_error(0.0, e), record)),
+        Err(e) => return Err(fail(control_error(0.0, e))),
     };
     let mut command = match controller.update(&mut state, 0.0, &x0.q, &x0.qd) {
         Ok(c) => c,
-        Err(e) => return Err(fail(control_error(0.0, e), record)),
+        Err(e) => return Err(fail(control_error(0.0, e))),
     };
     // Stability of the integration at time t from state x: with the pressure held (sampled
     // control), or with the law inside the dynamics (continuous control).
+    let law = |state: &C::State, t: f64, s: &State| {
+        let mut copy = state.clone();
+        controller
+            .update(&mut copy, t, &s.q, &s.qd)
+            .ok()
+            .map(|o| o.pressure)
+    };
     let step_limit = |state: &C::State, t: f64, x: &State, held: &Vector2<f64>| match cfg.control {
         ControlTiming::Sampled(_) => stable_step(plant, x, held),
-        ControlTiming::Continuous => stable_step_with(plant, x, |s| {
-            let mut copy = state.clone();
-            controller
-                .update(&mut copy, t, &s.q, &s.qd)
-                .ok()
-                .map(|o| o.pressure)
-        }),
+        ControlTiming::Continuous => stable_step_with(plant, x, |s| law(state, t, s)),
+    };
+    let stable_here = |state: &C::State, t: f64, x: &State, held: &Vector2<f64>| match cfg.control {
+        ControlTiming::Sampled(_) => step_is_stable(plant, x, cfg.dt, |_| Some(*held)),
+        ControlTiming::Continuous => step_is_stable(plant, x, cfg.dt, |s| law(state, t, s)),
     };
     let mut ext = Extended {
         x: x0,
@@ -363,39 +495,52 @@ pub fn simulate_observed<C: Controller>(
     };
     match step_limit(&state, 0.0, &x0, &ext.valve) {
         Ok(limit) if cfg.dt > limit.boundary => {
-            return Err(fail(
-                SimulationErrorKind::StepTooLarge { dt: cfg.dt, limit },
-                record,
-            ));
+            return Err(fail(SimulationErrorKind::StepTooLarge {
+                time: 0.0,
+                dt: cfg.dt,
+                limit,
+            }));
         }
         Ok(_) => {}
-        Err(e) => return Err(fail(SimulationErrorKind::Model(e), record)),
+        Err(e) => return Err(fail(SimulationErrorKind::Model(e))),
     }
 
-    let push = |record: &mut Trajectory, t: f64, ext: &Extended, command: ControlOutput| {
-        record.samples.push(Sample {
-            t,
-            state: ext.x,
-            pressure: if tau > 0.0 {
-                ext.valve
-            } else {
-                command.pressure
-            },
-            command,
-            tip: tip(&plant.length, &ext.x.q).position,
-            tip_desired: controller.desired_tip(t),
-        });
+    let sample = |t: f64, ext: &Extended, command: ControlOutput| Sample {
+        t,
+        state: ext.x,
+        pressure: if tau > 0.0 {
+            ext.valve
+        } else {
+            command.pressure
+        },
+        command,
+        tip: tip(&plant.length, &ext.x.q).position,
+        tip_desired: controller.desired_tip(t),
     };
-    push(&mut record, 0.0, &ext, command);
-    let report_every = (n / 100).max(1);
+    let stopped = |time| SimulationErrorKind::Cancelled { time };
+    if !recorder.record(sample(0.0, &ext, command)) {
+        return Err(fail(stopped(0.0)));
+    }
+    let report_every = (n / 100).clamp(1, OBSERVE_EVERY);
     for k in 1..=n {
         if k % report_every == 0 && !observer(k as f64 / n as f64) {
-            let kind = SimulationErrorKind::Cancelled {
-                time: (k - 1) as f64 * cfg.dt,
-            };
-            return Err(fail(kind, record));
+            return Err(fail(stopped((k - 1) as f64 * cfg.dt)));
         }
         let t_prev = (k - 1) as f64 * cfg.dt;
+        if cfg.stability_check_every > 0
+            && k % cfg.stability_check_every == 0
+            && stable_here(&state, t_prev, &ext.x, &ext.valve) == Ok(false)
+        {
+            if let Ok(limit) = step_limit(&state, t_prev, &ext.x, &ext.valve) {
+                if cfg.dt > limit.boundary {
+                    return Err(fail(SimulationErrorKind::StepTooLarge {
+                        time: t_prev,
+                        dt: cfg.dt,
+                        limit,
+                    }));
+                }
+            }
+        }
         let committed = command.pressure;
         let mut stage = 0;
         // Continuous control: the stages run the law on a working copy of the controller's
@@ -434,9 +579,7 @@ pub fn simulate_observed<C: Controller>(
         });
         let next = match stepped {
             Ok(next) if in_range(&next.x, plant, cfg) => next,
-            Err(StepError::Control(time, error)) => {
-                return Err(fail(control_error(time, error), record))
-            }
+            Err(StepError::Control(time, error)) => return Err(fail(control_error(time, error))),
             _ => {
                 let limit = step_limit(&state, t_prev, &ext.x, &ext.valve).ok();
                 let kind = SimulationErrorKind::Diverged {
@@ -444,7 +587,7 @@ pub fn simulate_observed<C: Controller>(
                     dt: cfg.dt,
                     limit,
                 };
-                return Err(fail(kind, record));
+                return Err(fail(kind));
             }
         };
         ext = next;
@@ -459,17 +602,17 @@ pub fn simulate_observed<C: Controller>(
         if due {
             command = match controller.update(&mut state, t, &ext.x.q, &ext.x.qd) {
                 Ok(c) => c,
-                Err(e) => return Err(fail(control_error(t, e), record)),
+                Err(e) => return Err(fail(control_error(t, e))),
             };
             if tau == 0.0 {
                 ext.valve = command.pressure;
             }
         }
-        if k % cfg.record_every == 0 || k == n {
-            push(&mut record, t, &ext, command);
+        if (k % cfg.record_every == 0 || k == n) && !recorder.record(sample(t, &ext, command)) {
+            return Err(fail(stopped(t)));
         }
     }
-    Ok(record)
+    Ok(())
 }
 
 /// Runs many independent simulations (one per job), results in job order: in parallel on all
@@ -478,8 +621,21 @@ pub fn simulate_batch<C: Controller + Sync>(
     jobs: &[(CiliumParams, C, State)],
     cfg: &SimulationConfig,
 ) -> Vec<Result<Trajectory, Box<SimulationError>>> {
-    let run =
-        |(plant, controller, x0): &(CiliumParams, C, State)| simulate(plant, controller, *x0, cfg);
+    simulate_batch_cancellable(jobs, cfg, &AtomicBool::new(false))
+}
+
+/// [`simulate_batch`] that stops every run (with [`SimulationErrorKind::Cancelled`]) within
+/// [`OBSERVE_EVERY`] plant steps once `cancel` is set, e.g. by another thread on Ctrl-C.
+pub fn simulate_batch_cancellable<C: Controller + Sync>(
+    jobs: &[(CiliumParams, C, State)],
+    cfg: &SimulationConfig,
+    cancel: &AtomicBool,
+) -> Vec<Result<Trajectory, Box<SimulationError>>> {
+    let run = |(plant, controller, x0): &(CiliumParams, C, State)| {
+        simulate_observed(plant, controller, *x0, cfg, |_| {
+            !cancel.load(Ordering::Relaxed)
+        })
+    };
     #[cfg(feature = "parallel")]
     {
         use rayon::prelude::*;

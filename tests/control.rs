@@ -348,3 +348,37 @@ fn controller_errors_leave_its_memory_untouched() {
     ));
     assert_eq!(s, before);
 }
+
+#[test]
+fn a_gap_in_the_update_times_is_bounded_and_names_the_remedy() {
+    let p = plant();
+    let path = TipLoop::design(p.length, 0.5).unwrap();
+    let ctl = TrackingController::paper(path, p);
+    let q = design_start(&p);
+    let mut state = ctl.start(0.0, &q, &Vector2::zeros()).unwrap();
+    ctl.update(&mut state, 0.001, &q, &Vector2::zeros())
+        .unwrap();
+    // A 1-s pause: refused at once (no 500 sub-steps), the memory kept, the remedy named.
+    let before = state;
+    let e = ctl
+        .update(&mut state, 1.001, &q, &Vector2::zeros())
+        .unwrap_err();
+    assert_eq!(state, before);
+    match e {
+        ControlError::Reference(cilia::reference::ReferenceError::StepTooLong {
+            interval,
+            limit,
+        }) => {
+            assert!((interval - 1.0).abs() < 1e-12);
+            assert_eq!(limit, ClikConfig::default().max_interval());
+            assert!((limit - 0.128).abs() < 1e-12);
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(e
+        .to_string()
+        .contains("restart the controller at the measured state"));
+    // The remedy works: restarted at the measured state, the next update succeeds.
+    let mut state = ctl.start(1.001, &q, &Vector2::zeros()).unwrap();
+    assert!(ctl.update(&mut state, 1.002, &q, &Vector2::zeros()).is_ok());
+}

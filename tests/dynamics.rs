@@ -190,7 +190,11 @@ fn with_damping_energy_decays_at_the_dissipated_power() {
         for _ in 0..800 {
             x = rk4_step(&p, &x, &pressure, dt).unwrap();
         }
-        let xm = rk4_step(&p, &x, &pressure, -dt).unwrap();
+        // rk4_step refuses a negative step; the generic stepper integrates backwards.
+        let xm = cilia::integrate::rk4(&x, 0.0, -dt, |_, s| {
+            cilia::integrate::state_derivative(&p, s, &pressure)
+        })
+        .unwrap();
         let xp = rk4_step(&p, &x, &pressure, dt).unwrap();
         let de_dt = (energy(&p, &xp) - energy(&p, &xm)) / (2.0 * dt);
         let dissipated = x.qd.dot(&(damping_matrix(&p, &x.q) * x.qd));
@@ -241,4 +245,37 @@ fn gravity_is_buoyancy_corrected_and_conservative() {
     // PDMS (1030) is lighter than glycerol (1261): the buoyant cilium is pushed up, so bending
     // under "gravity" along −y raises potential energy less than it would in air.
     assert!(p.buoyant_mass(0) < 0.0);
+}
+
+#[test]
+fn rk4_step_returns_typed_errors_instead_of_garbage() {
+    use cilia::integrate::StepError;
+    let p = params();
+    let x = State::at_rest(Vector2::new(100.0, 50.0));
+    let zero = Vector2::zeros();
+    for dt in [0.0, -5e-5, f64::NAN, f64::INFINITY] {
+        assert_eq!(
+            rk4_step(&p, &x, &zero, dt),
+            Err(StepError::InvalidStep),
+            "dt = {dt}"
+        );
+    }
+    // dt = 1e3 s: the step explodes (it returned NaN before).
+    assert!(matches!(
+        rk4_step(&p, &x, &zero, 1e3),
+        Err(StepError::NonFinite | StepError::Exploded)
+    ));
+    // A step beyond the stability limit is refused within a few steps, never a wild state.
+    let mut state = x;
+    let outcome = (0..200).try_for_each(|_| {
+        state = rk4_step(&p, &state, &zero, 2e-4)?;
+        Ok::<(), StepError>(())
+    });
+    assert!(outcome.is_err(), "unstable step ran on: {state:?}");
+    // Overflowing inputs are named as such, not as a singular mass matrix.
+    let huge = State::at_rest(Vector2::new(1e300, 1e300));
+    assert_eq!(
+        rk4_step(&p, &huge, &zero, 5e-5),
+        Err(StepError::Model(cilia::dynamics::ModelError::Overflow))
+    );
 }

@@ -18,7 +18,7 @@ fn too_large_a_step_is_diagnosed_and_the_suggestion_works() {
     let cfg = SimulationConfig::new(2e-4, 1.0);
     let limit = match simulate(&p, &wave, State::default(), &cfg) {
         Err(e) => match e.kind {
-            SimulationErrorKind::StepTooLarge { dt, limit } => {
+            SimulationErrorKind::StepTooLarge { dt, limit, .. } => {
                 assert_eq!(dt, 2e-4);
                 assert!(!limit.has_growing_mode);
                 let msg = e.to_string();
@@ -159,5 +159,85 @@ fn batch_runs_equal_single_runs() {
     for ((p, w, x0), b) in jobs.iter().zip(&batch) {
         let single = simulate(p, w, *x0, &cfg).unwrap();
         assert_eq!(&single, b.as_ref().unwrap());
+    }
+}
+
+#[test]
+fn a_step_unstable_later_in_the_run_is_caught_along_it() {
+    // Issue 11: the default cilium, robust law at 1 kHz, dt = 1e-4 s from the loop's start.
+    // The step is stable at t = 0 but not where the loop goes (limit 6.8e-5 s); without the
+    // check along the run this returned an area ratio of 1.27 and q2 down to -312 1/m.
+    use cilia::{PressureLaw, TipLoop, TrackingController};
+    let p = plant();
+    let path = TipLoop::design(p.length, 0.5).unwrap();
+    let ctl = TrackingController {
+        law: PressureLaw::robust(&p),
+        ..TrackingController::paper(path, p)
+    };
+    let x0 = State::at_rest(Vector2::new(1.35 / p.length[0], 0.8 / p.length[1]));
+    let run = |dt: f64| {
+        let mut cfg = SimulationConfig::new(dt, 10.0);
+        cfg.control = ControlTiming::Sampled((1e-3 / dt).round() as usize);
+        cfg.record_every = cfg.steps() / 1000;
+        simulate(&p, &ctl, x0, &cfg)
+    };
+    let e = run(1e-4).unwrap_err();
+    match e.kind {
+        SimulationErrorKind::StepTooLarge { time, dt, limit } => {
+            assert!(time > 0.0, "caught only at the start");
+            assert_eq!(dt, 1e-4);
+            assert!((6.0e-5..7.5e-5).contains(&limit.boundary), "{limit:?}");
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(e.to_string().contains("at the state reached at t ="));
+    // The check does not fire where the step is stable: at 5e-5 s the loop is tracked.
+    let tr = run(5e-5).unwrap();
+    let m = tr.metrics(2.0, Some(path.area()), 0.0);
+    assert!((m.area_ratio.unwrap() - 1.0).abs() < 1e-3, "{m:?}");
+}
+
+#[test]
+fn a_record_beyond_the_memory_budget_is_refused_before_it_starts() {
+    let p = plant();
+    // 50 000 s at the default step, recorded every step: 1e9 samples, 240 GB.
+    let cfg = SimulationConfig::new(5e-5, 50_000.0);
+    let e = simulate(&p, &TrapezoidWave::paper(8.0), State::default(), &cfg).unwrap_err();
+    match e.kind {
+        SimulationErrorKind::RecordTooLarge {
+            samples, budget, ..
+        } => {
+            assert_eq!(samples, 1_000_000_002);
+            assert_eq!(budget, cilia::simulate::DEFAULT_MEMORY_BUDGET);
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(e.to_string().contains("record less often"));
+    // The same run recorded every 10 s fits (and is not run here: only sized).
+    let mut small = SimulationConfig::new(5e-5, 50_000.0);
+    small.record_every = 200_000;
+    assert_eq!(small.recorded_samples(), 5002);
+    assert!(small.record_bytes() < 1e-5 * cfg.record_bytes());
+}
+
+#[test]
+fn a_cancelled_batch_stops_every_run_promptly() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let p = plant();
+    let wave = TrapezoidWave::paper(8.0);
+    let jobs: Vec<_> = (0..4).map(|_| (p, wave, State::default())).collect();
+    let mut cfg = SimulationConfig::new(5e-5, 1000.0); // 2e7 steps per run: minutes
+    cfg.record_every = 20_000;
+    let cancel = AtomicBool::new(true);
+    let results = cilia::simulate::simulate_batch_cancellable(&jobs, &cfg, &cancel);
+    cancel.store(false, Ordering::Relaxed);
+    assert_eq!(results.len(), 4);
+    for r in results {
+        match r.unwrap_err().kind {
+            SimulationErrorKind::Cancelled { time } => {
+                assert!(time <= cilia::simulate::OBSERVE_EVERY as f64 * 5e-5)
+            }
+            other => panic!("unexpected {other:?}"),
+        }
     }
 }

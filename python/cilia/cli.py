@@ -233,6 +233,14 @@ def track(
     )
     control_period = None
     if mode == "sampled":
+        # The reference integrates at most 0.128 s between updates; a rate above 1/dt is
+        # not a sampled controller.
+        slowest, fastest = 1.0 / 0.128, 1.0 / dt
+        if not slowest <= control_rate <= fastest * (1 + 1e-9):
+            raise typer.BadParameter(
+                f"must be in [{slowest:g}, {fastest:g}] Hz (8 Hz to 1/--dt), got {control_rate:g}",
+                param_hint="--control-rate",
+            )
         steps = max(1, round(1.0 / control_rate / dt))
         control_period = steps * dt
     start = [1.35 / ctl_model.length[0], 0.8 / ctl_model.length[1], 0.0, 0.0]

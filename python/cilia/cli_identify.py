@@ -333,7 +333,9 @@ def identify(
         raise typer.BadParameter(str(error), param_hint="--output") from None
     for name, path in (("--output", output), ("--figure", figure)):
         if path is not None and path.is_dir():
-            raise typer.BadParameter(f"{str(path)!r} is a folder; give a file name", name)
+            raise typer.BadParameter(
+                f"{str(path)!r} is a folder; give a file name", param_hint=name
+            )
     if config is None:
         prior = CiliumParams.default()
     else:

@@ -228,7 +228,9 @@ def _distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | None]) -
     """Refuses an output that is an input (or another output), or a folder (one line, exit 2)."""
     for name, path in outputs.items():
         if path is not None and path.is_dir():
-            raise typer.BadParameter(f"{str(path)!r} is a folder; give a file name", name)
+            raise typer.BadParameter(
+                f"{str(path)!r} is a folder; give a file name", param_hint=name
+            )
     try:
         check_outputs(outputs, inputs)
     except OutputError as error:

@@ -29,8 +29,8 @@ def as_configurations(value: ArrayLike, name: str) -> tuple[Array, bool]:
         raw = np.asarray(value)
     except Exception as e:  # ragged lists and the like
         raise ValueError(f"{name} must be an array of shape (2,) or (N, 2): {e}") from None
-    if raw.dtype.kind not in "biuf":
-        raise ValueError(f"{name} must be numeric, got dtype {raw.dtype}")
+    if raw.dtype.kind not in "iuf":  # booleans and complex numbers are not curvatures
+        raise ValueError(f"{name} must be real numbers, got dtype {raw.dtype}")
     arr = np.ascontiguousarray(raw, dtype=np.float64)
     if arr.shape == (2,):
         single = True
@@ -42,6 +42,13 @@ def as_configurations(value: ArrayLike, name: str) -> tuple[Array, bool]:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     return arr, single
+
+
+def _finite(out: Any, names: str) -> Any:
+    """Model outputs are finite for in-range inputs; huge ones overflow (|q| ~ 1e300)."""
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"{names} out of the model's range: the result overflows")
+    return out
 
 
 def _match(name: str, arr: Array, single: bool, n: int, ref_single: bool) -> Array:
@@ -78,14 +85,14 @@ class Cilium:
     # --- helpers -----------------------------------------------------------------------------
     def _unary(self, fn: Any, q: ArrayLike) -> Array:
         arr, single = as_configurations(q, "q")
-        out = fn(arr)
+        out = _finite(fn(arr), "q")
         return out[0] if single else out
 
     def _binary(self, fn: Any, q: ArrayLike, other: ArrayLike, name: str) -> Array:
         arr, single = as_configurations(q, "q")
         o, o_single = as_configurations(other, name)
         _match(name, o, o_single, arr.shape[0], single)
-        out = fn(arr, o)
+        out = _finite(fn(arr, o), f"q or {name}")
         return out[0] if single else out
 
     # --- kinematics --------------------------------------------------------------------------

@@ -8,7 +8,6 @@ so Python and Rust can never disagree on what is valid.
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from typing import Any
 import tomli_w
 
 from cilia import _cilia
+from cilia._check import number, numbers_of
 from cilia._io import atomic_write_bytes
 
 if sys.version_info >= (3, 11):
@@ -43,37 +43,25 @@ _SCALAR_FIELDS = ("drag_coefficient", "body_density", "fluid_density")
 
 
 def _pair(name: str, value: Any) -> Pair:
-    try:
-        items = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be two numbers (one per segment), got {value!r}") from None
-    if len(items) != 2:
-        raise ValueError(f"{name} must be two numbers (one per segment), got {len(items)}")
-    if not all(math.isfinite(v) for v in items):
-        raise ValueError(f"{name} must be finite (no NaN or inf), got {items}")
+    items = numbers_of(value, 2, name, "numbers (one per segment)")
     return (items[0], items[1])
 
 
 def _scalar(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v}")
-    return v
+    return number(value, name)
 
 
 def _damping(value: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    try:
-        rows = [tuple(float(v) for v in row) for row in value]
-    except (TypeError, ValueError):
-        raise ValueError("damping must be two rows [d0, d2, d4] (one per segment)") from None
-    if len(rows) != 2 or any(len(r) != 3 for r in rows):
-        raise ValueError("damping must be two rows [d0, d2, d4] (one per segment)")
-    if not all(math.isfinite(v) for r in rows for v in r):
-        raise ValueError("damping must be finite (no NaN or inf)")
-    return (rows[0], rows[1])  # type: ignore[return-value]
+    what = "two rows [d0, d2, d4] (one per segment)"
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ValueError(f"damping must be {what}, got {value!r}")
+    rows = list(value)
+    if len(rows) != 2:
+        raise ValueError(f"damping must be {what}, got {len(rows)} rows")
+    return (
+        numbers_of(rows[0], 3, "damping[0]"),  # type: ignore[return-value]
+        numbers_of(rows[1], 3, "damping[1]"),
+    )
 
 
 @dataclass(frozen=True)
@@ -189,7 +177,7 @@ class CiliumParams:
         ``p.scaled(stiffness=(1.2, 0.9), damping=1.3)`` (for parameter-error studies)."""
         out: dict[str, Any] = {}
         for name, factor in factors.items():
-            f = (float(factor), float(factor)) if isinstance(factor, (int, float)) else factor
+            f = (factor, factor) if not hasattr(factor, "__iter__") else factor
             f = _pair(f"factor for {name}", f)
             if name == "damping":
                 out[name] = tuple(tuple(v * f[i] for v in self.damping[i]) for i in range(2))

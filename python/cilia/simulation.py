@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cilia import _cilia
+from cilia import _check, _cilia
 from cilia._cilia import SimulationError, TipLoop
 from cilia._io import atomic_open
 from cilia.params import CiliumParams
@@ -34,6 +35,7 @@ from cilia.params import CiliumParams
 Array = NDArray[np.float64]
 
 __all__ = [
+    "DEFAULT_MEMORY_BUDGET",
     "Controller",
     "Metrics",
     "SimulationError",
@@ -44,6 +46,37 @@ __all__ = [
     "simulate_batch",
     "simulate_external",
 ]
+
+
+DEFAULT_MEMORY_BUDGET = 2 << 30
+"""Bytes a simulation's in-memory record may take (2 GiB) unless ``memory_budget=`` or the
+environment variable ``CILIA_MEMORY_BUDGET`` (bytes) says otherwise. A run whose record would
+not fit is refused before it starts, with the record period that would fit; ``stream_to=``
+writes the record to a file as the run goes instead (constant memory)."""
+
+
+def _budget(memory_budget: int | None) -> int:
+    if memory_budget is None:
+        env = os.environ.get("CILIA_MEMORY_BUDGET")
+        if env is None:
+            return DEFAULT_MEMORY_BUDGET
+        try:
+            memory_budget = int(float(env))
+        except ValueError:
+            raise ValueError(
+                f"CILIA_MEMORY_BUDGET must be a number of bytes, got {env!r}"
+            ) from None
+        name = "CILIA_MEMORY_BUDGET"
+    else:
+        name = "memory_budget"
+    value = _check.number(memory_budget, name)
+    if value < 1 or value > 2**62:
+        raise ValueError(f"{name} must be in [1, 2**62] bytes, got {memory_budget!r}")
+    return int(value)
+
+
+def _x0(x0: ArrayLike | None) -> tuple[float, ...] | None:
+    return None if x0 is None else _check.numbers_of(x0, 4, "x0", "numbers (q1, q2, qd1, qd2)")
 
 
 @dataclass(frozen=True)
@@ -83,10 +116,10 @@ class Trapezoid:
 
     def __post_init__(self) -> None:
         for name in ("amplitude", "baseline"):
-            v = tuple(float(x) for x in getattr(self, name))
-            if len(v) != 2:
-                raise ValueError(f"{name} must be two pressures (Pa), one per segment")
+            v = _check.numbers_of(getattr(self, name), 2, name, "pressures (Pa), one per segment")
             object.__setattr__(self, name, v)
+        for name in ("period", "rise", "hold", "fall", "delay"):
+            object.__setattr__(self, name, _check.number(getattr(self, name), name))
         if self.cycles is not None:
             # Integral floats (2.0) are accepted as counts; the core checks cycles >= 1.
             try:
@@ -221,6 +254,27 @@ class Controller:
             raise ValueError("model must be a cilia.CiliumParams")
         if not isinstance(path, TipLoop):
             raise ValueError("path must be a cilia.TipLoop")
+        if not isinstance(law, str):
+            raise ValueError(f"law must be 'paper' or 'robust', got {law!r}")
+        gains = {}
+        for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
+            if value is None:
+                gains[name] = None
+            elif not hasattr(value, "__iter__") or isinstance(value, (str, bytes)):
+                gains[name] = _check.number(value, name)
+            elif law in ("paper", "computed_torque"):
+                raise ValueError(
+                    f"{name} must be one number: the paper's law (eq. 5) has one gain for both "
+                    f"segments, got {value!r}"
+                )
+            else:
+                gains[name] = _check.numbers_of(value, 2, name, "gains (one per segment)")
+        kp, ki, kd = gains["kp"], gains["ki"], gains["kd"]
+        loop_gain = _check.number(loop_gain, "loop_gain")
+        integral_rate = _check.number(integral_rate, "integral_rate")
+        derivative_time = _check.number(derivative_time, "derivative_time")
+        kappa = _check.number(kappa, "kappa")
+        singular_threshold = _check.number(singular_threshold, "singular_threshold")
         self.params = model
         self._inner = _cilia.Controller(
             model.to_dict(),
@@ -449,8 +503,9 @@ class SimulationResult:
 def _steps(period: float | None, dt: float, name: str) -> int:
     if period is None:
         return 1
-    if not (math.isfinite(period) and period > 0):
-        raise ValueError(f"{name} must be finite and > 0 (s), got {period}")
+    period = _check.positive(period, name)
+    if period / dt > 1e9:
+        raise ValueError(f"{name} must be at most 1e9 steps of dt = {dt} s, got {period}")
     n = round(period / dt)
     if n < 1 or abs(n * dt - period) > 1e-9 * max(period, dt):
         raise ValueError(f"{name} must be a whole multiple of dt = {dt} s, got {period}")
@@ -513,6 +568,8 @@ def simulate(
     x0: ArrayLike | None = None,
     period: float | None = None,
     progress: bool | Callable[[float], Any] = False,
+    memory_budget: int | None = None,
+    stream_to: str | Path | None = None,
 ) -> SimulationResult:
     """Simulates the built-in plant (RK4 at ``dt``) driven open or closed loop.
 
@@ -541,11 +598,18 @@ def simulate(
         Cycle for the metrics (default: the loop's or trapezoid's period).
     progress : bool or callable
         Show a progress bar (or call ``progress(fraction)``).
+    memory_budget : int, optional
+        Bytes the in-memory record may take (default :data:`DEFAULT_MEMORY_BUDGET`, 2 GiB, or
+        ``CILIA_MEMORY_BUDGET``); a run beyond it is refused before it starts.
+    stream_to : path, optional
+        Write the record to this ``.npy`` file as the run goes (constant memory; see
+        :mod:`cilia.stream`); the result's arrays are then memory-mapped views of the file.
+        The file appears only once the run succeeded.
 
     Raises
     ------
     ValueError
-        Bad arguments (the message names the argument).
+        Bad arguments (the message names the argument), or a record beyond the memory budget.
     SimulationError
         The run stopped early; ``.partial`` holds the record so far, ``.kind`` says why and
         ``.recommended_dt`` a stable step where that is the cause.
@@ -553,9 +617,13 @@ def simulate(
     plant = plant if plant is not None else CiliumParams.default()
     if not isinstance(plant, CiliumParams):
         raise ValueError("plant must be a cilia.CiliumParams")
-    dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be finite and > 0 (s), got {dt}")
+    dt = _check.positive(dt, "dt")
+    duration = _check.positive(duration, "duration")
+    period = None if period is None else _check.positive(period, "period")
+    valve_time_constant = _check.number(valve_time_constant, "valve_time_constant")
+    if not isinstance(timing, str):
+        raise ValueError(f"timing must be 'sampled' or 'continuous', got {timing!r}")
+    budget = _budget(memory_budget)
     control_every = _steps(control_period, dt, "control_period")
     record_every = _steps(record_period, dt, "record_period")
     if (pressure is None) == (controller is None):
@@ -566,26 +634,37 @@ def simulate(
             raise ValueError("controller must be a cilia.Controller")
         kwargs["controller"] = controller._inner
     else:
-        sample = pressure_step if pressure_step is not None else (control_period or dt)
-        if not (math.isfinite(sample) and sample > 0):
-            raise ValueError(f"pressure_step must be finite and > 0 (s), got {sample}")
-        kwargs.update(_pressure_source(pressure, float(duration), float(sample), dt))
-    x0_arr = None if x0 is None else tuple(np.asarray(x0, dtype=np.float64).ravel())
+        sample = _check.positive(
+            pressure_step if pressure_step is not None else (control_period or dt),
+            "pressure_step",
+        )
+        kwargs.update(_pressure_source(pressure, duration, sample, dt))
+    stream = None
+    if stream_to is not None:
+        from cilia.stream import CHUNK_SAMPLES, RecordStream
+
+        area = controller.path.area if controller is not None else None
+        tolerance = 0.0 if area is None else 0.04 * math.sqrt(abs(area) / math.pi)
+        stream = RecordStream(stream_to, tolerance)
+        kwargs["chunk"] = (CHUNK_SAMPLES, stream)
     callback, bar = _progress_callback(progress, "simulating")
+    ok = False
     try:
         d = _cilia.simulate(
             plant.to_dict(),
-            float(duration),
+            duration,
             dt,
             timing=timing,
             control_every=control_every,
             record_every=record_every,
-            valve_time_constant=float(valve_time_constant),
-            x0=x0_arr,
+            valve_time_constant=valve_time_constant,
+            x0=_x0(x0),
             period=period,
             progress=callback,
+            memory_budget=budget,
             **kwargs,
         )
+        ok = True
     except BaseException as e:
         partial = getattr(e, "partial", None)
         if isinstance(partial, dict):
@@ -594,7 +673,44 @@ def simulate(
     finally:
         if bar is not None:
             bar.stop()
+        if stream is not None:
+            stream.close(ok)
+    if stream is not None:
+        return _streamed_result(stream, controller, float(d["period"]))
     return SimulationResult.from_dict(d)
+
+
+def _streamed_result(stream, controller: Controller | None, period: float) -> SimulationResult:
+    """The result of a streamed run: arrays mapped from the file, metrics over its last cycle
+    (computed from that slice only) and over the whole run (from the stream's counters)."""
+    from cilia.stream import load_record
+
+    arrays = load_record(stream.path)
+    t = arrays["time"]
+    # Bisect by hand: searchsorted would copy the strided, file-backed time column whole.
+    lo, hi, first = 0, t.size - 1, float(t[-1]) - period * (1 + 1e-9)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        lo, hi = (mid + 1, hi) if t[mid] < first else (lo, mid)
+    window = slice(max(lo - 1, 0), None)
+    area = controller.path.area if controller is not None else None
+    tip_ref = arrays.get("tip_ref")
+    m = _cilia.metrics(
+        np.ascontiguousarray(t[window]),
+        np.ascontiguousarray(arrays["tip"][window]),
+        np.ascontiguousarray(arrays["pressure"][window]),
+        np.ascontiguousarray(arrays["saturated"][window]),
+        period,
+        tip_ref=None if tip_ref is None else np.ascontiguousarray(tip_ref[window]),
+        desired_area=area,
+        tolerance=stream.tolerance,
+    )
+    m["saturation_fraction"] = stream.saturation_fraction()
+    m["full_cycle"] = bool(t[-1] - t[0] >= period * (1 - 1e-9))
+    if tip_ref is not None:
+        i = stream.convergence_index()
+        m["convergence_time"] = None if i is None else float(t[min(i, t.size - 1)] - t[0])
+    return SimulationResult.from_dict({**arrays, "metrics": m, "period": period})
 
 
 def simulate_batch(
@@ -611,6 +727,7 @@ def simulate_batch(
     x0: ArrayLike | None = None,
     period: float | None = None,
     on_error: str = "raise",
+    memory_budget: int | None = None,
 ) -> dict[str, Any]:
     """Runs many plants in parallel (one Rust thread per core) and stacks the results.
 
@@ -618,13 +735,17 @@ def simulate_batch(
     dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
     :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``) and ``ok``
     (a bool array). With ``on_error='nan'`` failed runs are NaN-filled instead of raising.
+    All records together must fit in ``memory_budget`` (see :func:`simulate`). Ctrl-C (or
+    SIGTERM under the ``cilia`` command) stops every run within a millisecond or so and raises.
     """
     if on_error not in ("raise", "nan"):
         raise ValueError(f"on_error must be 'raise' or 'nan', not {on_error!r}")
     plants = list(plants)
     if not plants or not all(isinstance(p, CiliumParams) for p in plants):
         raise ValueError("plants must be a non-empty sequence of cilia.CiliumParams")
-    dt = float(dt)
+    dt = _check.positive(dt, "dt")
+    duration = _check.positive(duration, "duration")
+    period = None if period is None else _check.positive(period, "period")
     kwargs: dict[str, Any] = {}
     if controllers is not None:
         controllers = list(controllers)
@@ -635,17 +756,17 @@ def simulate_batch(
         if not isinstance(pressure, Trapezoid):
             raise ValueError("pressure must be a cilia.Trapezoid for batch runs")
         kwargs["trapezoid"] = pressure.to_dict()
-    x0_arr = None if x0 is None else tuple(np.asarray(x0, dtype=np.float64).ravel())
     raw = _cilia.simulate_batch(
         [p.to_dict() for p in plants],
-        float(duration),
+        duration,
         dt,
         timing=timing,
         control_every=_steps(control_period, dt, "control_period"),
         record_every=_steps(record_period, dt, "record_period"),
-        valve_time_constant=float(valve_time_constant),
-        x0=x0_arr,
+        valve_time_constant=_check.number(valve_time_constant, "valve_time_constant"),
+        x0=_x0(x0),
         period=period,
+        memory_budget=_budget(memory_budget),
         **kwargs,
     )
     errors = [r.get("error") for r in raw]
@@ -686,14 +807,17 @@ def simulate_external(
     """
     if not isinstance(controller, Controller):
         raise ValueError("controller must be a cilia.Controller")
+    duration = _check.positive(duration, "duration")
+    control_period = _check.positive(control_period, "control_period")
     record_every = _steps(record_period, control_period, "record_period")
     try:
         d = _cilia.simulate_external(
             plant,
             controller._inner,
-            float(duration),
-            float(control_period),
+            duration,
+            control_period,
             record_every=record_every,
+            memory_budget=_budget(None),
         )
     except BaseException as e:
         partial = getattr(e, "partial", None)

@@ -38,5 +38,8 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulation::trapezoid_switch_times, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // Load NumPy's C API now: loaded lazily, a Ctrl-C pending at the first array a call makes
+    // (e.g. after the first batch) would fail the import and panic inside rust-numpy.
+    let _ = numpy::PyArray1::<f64>::zeros(m.py(), 0, false);
     Ok(())
 }

@@ -12,8 +12,8 @@ use crate::pressure::TrapezoidWave;
 use crate::reference::ReferenceSample;
 use crate::schedule::{Interpolation, PressureSchedule};
 use crate::simulate::{
-    simulate_observed, ControlTiming, Sample, SimulationConfig, SimulationError,
-    SimulationErrorKind, Trajectory,
+    simulate_batch_cancellable, simulate_into, simulate_observed, ControlTiming, Recorder, Sample,
+    SimulationConfig, SimulationError, SimulationErrorKind, Trajectory,
 };
 use crate::trajectory::TipLoop;
 use nalgebra::Vector2;
@@ -21,6 +21,7 @@ use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Where the pressures come from (one per run; the size difference between variants does not
 /// matter here).
@@ -237,10 +238,9 @@ fn reference_vectors<'py>(
 /// A record as a dict of arrays (reference arrays only for closed-loop runs).
 fn record_to_dict<'py>(
     py: Python<'py>,
-    tr: &Trajectory,
+    s: &[Sample],
     closed_loop: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let s = &tr.samples;
     let d = PyDict::new(py);
     d.set_item(
         "time",
@@ -321,7 +321,7 @@ fn result_dict<'py>(
     period: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let closed = matches!(source, Source::Tracking(_));
-    let d = record_to_dict(py, tr, closed)?;
+    let d = record_to_dict(py, &tr.samples, closed)?;
     let (p, area) = source.cycle();
     let period = period
         .or(p)
@@ -344,10 +344,15 @@ fn simulation_error(
     source: &Source,
     interrupt: Option<PyErr>,
 ) -> PyErr {
-    let partial = record_to_dict(py, &e.partial, matches!(source, Source::Tracking(_)));
+    let partial = record_to_dict(
+        py,
+        &e.partial.samples,
+        matches!(source, Source::Tracking(_)),
+    );
     let err = interrupt.unwrap_or_else(|| match e.kind {
         SimulationErrorKind::InvalidConfig { .. }
         | SimulationErrorKind::InvalidParams(_)
+        | SimulationErrorKind::RecordTooLarge { .. }
         | SimulationErrorKind::NonFiniteInitialState => value_error(e.kind.to_string()),
         _ => PySimulationError::new_err(e.to_string()),
     });
@@ -377,6 +382,110 @@ fn simulation_error(
     err
 }
 
+/// Bytes per recorded sample in NumPy arrays (what `record_to_dict` makes of a [`Sample`]).
+fn array_bytes_per_sample(closed_loop: bool) -> usize {
+    // time, q, qd, pressure, command, unsaturated, tip (f64) + saturated (bool)
+    let open = 8 + 6 * 16 + 2;
+    // q_ref, qd_ref, qdd_ref, tip_ref, tip_of_q_ref, condition, damping
+    open + if closed_loop { 5 * 16 + 2 * 8 } else { 0 }
+}
+
+/// Refuses a run whose records would not fit in `budget` bytes, before it starts: `runs`
+/// records of `samples` samples, each held once in Rust and `copies` times as NumPy arrays.
+fn check_memory(
+    samples: usize,
+    runs: usize,
+    copies: usize,
+    closed_loop: bool,
+    budget: usize,
+    record_period: f64,
+) -> PyResult<()> {
+    let per = core::mem::size_of::<Sample>() + copies * array_bytes_per_sample(closed_loop);
+    let bytes = samples as f64 * runs as f64 * per as f64;
+    if bytes <= budget as f64 {
+        return Ok(());
+    }
+    let fits = record_period * bytes / budget as f64;
+    Err(value_error(format!(
+        "the record would hold {samples} samples{}, {:.3} GB, beyond the memory budget of \
+         {:.3} GB: use record_period >= {fits:.3e} s, stream the record to a file \
+         (stream_to=PATH), or raise memory_budget (or CILIA_MEMORY_BUDGET, bytes)",
+        if runs > 1 {
+            format!(" x {runs} runs")
+        } else {
+            String::new()
+        },
+        bytes / 1e9,
+        budget as f64 / 1e9
+    )))
+}
+
+/// The observer of a run driven from Python: checks for signals (Ctrl-C, SIGTERM) at every
+/// call, i.e. at least every `OBSERVE_EVERY` steps, and reports progress every 1%.
+fn python_observer<'a>(
+    progress: &'a Option<Py<PyAny>>,
+    interrupt: &'a mut Option<PyErr>,
+) -> impl FnMut(f64) -> bool + 'a {
+    let mut reported = -1.0;
+    move |fraction| {
+        Python::attach(|py| {
+            if let Some(cb) = progress {
+                if fraction - reported >= 0.01 || fraction >= 1.0 {
+                    reported = fraction;
+                    if let Err(e) = cb.call1(py, (fraction,)) {
+                        *interrupt = Some(e);
+                        return false;
+                    }
+                }
+            }
+            match py.check_signals() {
+                Ok(()) => true,
+                Err(e) => {
+                    *interrupt = Some(e);
+                    false
+                }
+            }
+        })
+    }
+}
+
+/// A recorder that hands the samples to a Python callable in chunks of dicts of arrays (for a
+/// record streamed to disk: constant memory whatever the run's length).
+struct Chunks<'a> {
+    buffer: Vec<Sample>,
+    size: usize,
+    sink: &'a Py<PyAny>,
+    closed_loop: bool,
+    error: Option<PyErr>,
+}
+
+impl Chunks<'_> {
+    fn flush(&mut self) -> bool {
+        if self.buffer.is_empty() || self.error.is_some() {
+            return self.error.is_none();
+        }
+        let done = Python::attach(|py| {
+            let d = record_to_dict(py, &self.buffer, self.closed_loop)?;
+            self.sink.call1(py, (d,)).map(|_| ())
+        });
+        self.buffer.clear();
+        match done {
+            Ok(()) => true,
+            Err(e) => {
+                self.error = Some(e);
+                false
+            }
+        }
+    }
+}
+
+impl Recorder for Chunks<'_> {
+    fn record(&mut self, sample: Sample) -> bool {
+        self.buffer.push(sample);
+        self.buffer.len() < self.size || self.flush()
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn source_from_args(
     controller: Option<PyRef<'_, PyController>>,
@@ -399,9 +508,12 @@ fn source_from_args(
 }
 
 /// Runs the built-in plant with one pressure source; returns a dict of arrays plus `metrics`.
+/// With `chunk = (size, sink)` the record goes to `sink(dict)` every `size` samples instead
+/// (the returned dict then has only `period`).
 #[pyfunction]
 #[pyo3(signature = (plant, duration, dt, *, controller = None, trapezoid = None, schedule = None, timing = "sampled",
-                    control_every = 1, record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, progress = None))]
+                    control_every = 1, record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, progress = None,
+                    memory_budget = DEFAULT_BUDGET, chunk = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -418,6 +530,8 @@ pub fn simulate<'py>(
     x0: Option<&Bound<'py, PyAny>>,
     period: Option<f64>,
     progress: Option<Py<PyAny>>,
+    memory_budget: usize,
+    chunk: Option<(usize, Py<PyAny>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = params_from_dict(plant)?;
     let source = source_from_args(controller, trapezoid, schedule)?;
@@ -429,26 +543,49 @@ pub fn simulate<'py>(
         record_every,
         valve_time_constant,
     )?;
+    check_period(period)?;
+    check_control_period(&source, &cfg)?;
     let x0 = initial_state(x0)?;
+    let closed = matches!(source, Source::Tracking(_));
     let mut interrupt: Option<PyErr> = None;
+    if let Some((size, sink)) = chunk {
+        if size == 0 {
+            return Err(value_error("chunk size must be >= 1 samples"));
+        }
+        let mut chunks = Chunks {
+            buffer: Vec::with_capacity(size.min(1 << 20)),
+            size,
+            sink: &sink,
+            closed_loop: closed,
+            error: None,
+        };
+        let outcome = py.detach(|| {
+            let observer = python_observer(&progress, &mut interrupt);
+            simulate_into(&plant, &source, x0, &cfg, &mut chunks, observer)
+        });
+        // Whatever happened, what was recorded reaches the sink.
+        chunks.flush();
+        let interrupt = interrupt.or(chunks.error.take());
+        return match outcome {
+            Ok(()) => {
+                let d = PyDict::new(py);
+                d.set_item("period", period.or(source.cycle().0).unwrap_or(duration))?;
+                Ok(d)
+            }
+            Err(e) => Err(simulation_error(py, &e, &source, interrupt)),
+        };
+    }
+    check_memory(
+        cfg.recorded_samples(),
+        1,
+        1,
+        closed,
+        memory_budget,
+        dt * record_every as f64,
+    )?;
     let outcome = py.detach(|| {
-        simulate_observed(&plant, &source, x0, &cfg, |fraction| {
-            Python::attach(|py| {
-                if let Some(cb) = &progress {
-                    if let Err(e) = cb.call1(py, (fraction,)) {
-                        interrupt = Some(e);
-                        return false;
-                    }
-                }
-                match py.check_signals() {
-                    Ok(()) => true,
-                    Err(e) => {
-                        interrupt = Some(e);
-                        false
-                    }
-                }
-            })
-        })
+        let observer = python_observer(&progress, &mut interrupt);
+        simulate_observed(&plant, &source, x0, &cfg, observer)
     });
     match outcome {
         Ok(tr) => result_dict(py, &tr, &source, period),
@@ -456,11 +593,38 @@ pub fn simulate<'py>(
     }
 }
 
+/// The default memory budget (bytes) of the Python entry points.
+const DEFAULT_BUDGET: usize = crate::simulate::DEFAULT_MEMORY_BUDGET;
+
+fn check_period(period: Option<f64>) -> PyResult<()> {
+    match period {
+        Some(p) if !(p.is_finite() && p > 0.0) => Err(value_error(format!(
+            "period must be finite and > 0 (s), got {p}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// A sampled tracking controller must update within the interval its reference integrates.
+fn check_control_period(source: &Source, cfg: &SimulationConfig) -> PyResult<()> {
+    if let (Source::Tracking(c), ControlTiming::Sampled(every)) = (source, cfg.control) {
+        let period = every as f64 * cfg.dt;
+        let limit = c.clik.max_interval();
+        if period > limit {
+            return Err(value_error(format!(
+                "control_period must be <= {limit} s (the reference integrates at most that \
+                 between two updates), got {period} s"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Runs many plants in parallel (rayon, GIL released). Each entry of the returned list is a
 /// result dict, or `{"error": message, "kind": ..., "partial": record}` for a failed run.
 #[pyfunction]
 #[pyo3(signature = (plants, duration, dt, *, controllers = None, trapezoid = None, timing = "sampled", control_every = 1,
-                    record_every = 1, valve_time_constant = 0.0, x0 = None, period = None))]
+                    record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, memory_budget = DEFAULT_BUDGET))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_batch<'py>(
     py: Python<'py>,
@@ -475,6 +639,7 @@ pub fn simulate_batch<'py>(
     valve_time_constant: f64,
     x0: Option<&Bound<'py, PyAny>>,
     period: Option<f64>,
+    memory_budget: usize,
 ) -> PyResult<Bound<'py, PyList>> {
     let plants: Vec<CiliumParams> = plants
         .iter()
@@ -507,13 +672,51 @@ pub fn simulate_batch<'py>(
         record_every,
         valve_time_constant,
     )?;
+    check_period(period)?;
+    for source in &sources {
+        check_control_period(source, &cfg)?;
+    }
+    let closed = matches!(sources.first(), Some(Source::Tracking(_)));
+    // Each record is held in Rust, converted, and stacked by the Python wrapper.
+    check_memory(
+        cfg.recorded_samples(),
+        plants.len(),
+        2,
+        closed,
+        memory_budget,
+        dt * record_every as f64,
+    )?;
     let x0 = initial_state(x0)?;
     let jobs: Vec<(CiliumParams, Source, State)> = plants
         .into_iter()
         .zip(sources)
         .map(|(p, s)| (p, s, x0))
         .collect();
-    let results = py.detach(|| crate::simulate::simulate_batch(&jobs, &cfg));
+    // The batch runs on its own thread (and rayon's) while this one, holding the GIL only
+    // briefly, polls for Ctrl-C/SIGTERM every 10 ms and cancels every run when one arrives.
+    let cancel = AtomicBool::new(false);
+    let mut interrupt: Option<PyErr> = None;
+    let joined = std::thread::scope(|scope| {
+        let worker = scope.spawn(|| simulate_batch_cancellable(&jobs, &cfg, &cancel));
+        while !worker.is_finished() {
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(10)));
+            if interrupt.is_none() {
+                if let Err(e) = py.check_signals() {
+                    interrupt = Some(e);
+                    cancel.store(true, Ordering::Relaxed);
+                }
+            }
+        }
+        worker.join()
+    });
+    if let Some(e) = interrupt {
+        return Err(e);
+    }
+    let results = joined.map_err(|_| {
+        pyo3::exceptions::PyRuntimeError::new_err("a batch simulation thread panicked")
+    })?;
+    // A signal that arrived as the batch ended is raised here, before any array is made.
+    py.check_signals()?;
     let out = PyList::empty(py);
     for ((_, source, _), r) in jobs.iter().zip(results) {
         match r {
@@ -525,7 +728,11 @@ pub fn simulate_batch<'py>(
                 d.set_item("kind", err.value(py).getattr("kind")?)?;
                 d.set_item(
                     "partial",
-                    record_to_dict(py, &e.partial, matches!(source, Source::Tracking(_)))?,
+                    record_to_dict(
+                        py,
+                        &e.partial.samples,
+                        matches!(source, Source::Tracking(_)),
+                    )?,
                 )?;
                 out.append(d)?;
             }
@@ -548,7 +755,7 @@ fn state_from_python(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<State> {
 /// `step(pressure, dt) -> (q, qd)`. The controller runs in Rust; the plant is called back every
 /// `control_period` seconds.
 #[pyfunction]
-#[pyo3(signature = (plant, controller, duration, control_period, *, record_every = 1))]
+#[pyo3(signature = (plant, controller, duration, control_period, *, record_every = 1, memory_budget = DEFAULT_BUDGET))]
 pub fn simulate_external<'py>(
     py: Python<'py>,
     plant: &Bound<'py, PyAny>,
@@ -556,6 +763,7 @@ pub fn simulate_external<'py>(
     duration: f64,
     control_period: f64,
     record_every: usize,
+    memory_budget: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     if !(control_period.is_finite() && control_period > 0.0) {
         return Err(value_error(format!(
@@ -570,6 +778,27 @@ pub fn simulate_external<'py>(
     if record_every == 0 {
         return Err(value_error("record_every must be >= 1"));
     }
+    if duration / control_period > 1e9 {
+        return Err(value_error(format!(
+            "duration must be at most 1e9 control periods, got {duration:e} s"
+        )));
+    }
+    let limit = controller.inner.clik.max_interval();
+    if control_period > limit {
+        return Err(value_error(format!(
+            "control_period must be <= {limit} s (the reference integrates at most that \
+             between two updates), got {control_period} s"
+        )));
+    }
+    let n = (duration / control_period).round() as usize;
+    check_memory(
+        n / record_every + 2,
+        1,
+        1,
+        true,
+        memory_budget,
+        control_period * record_every as f64,
+    )?;
     for method in ["reset", "step"] {
         if !plant.hasattr(method)? {
             return Err(value_error(format!("plant must have a {method}() method")));
@@ -578,7 +807,6 @@ pub fn simulate_external<'py>(
     let mut x = state_from_python(&plant.call_method0("reset")?, "plant.reset()")?;
     let inner = controller.inner;
     let source = Source::Tracking(inner);
-    let n = (duration / control_period).round() as usize;
     let mut record = Trajectory {
         samples: Vec::with_capacity(n / record_every + 2),
     };
@@ -611,8 +839,10 @@ pub fn simulate_external<'py>(
             break;
         }
         let p = numpy::PyArray1::from_slice(py, &[out.pressure[0], out.pressure[1]]);
-        let next = plant
-            .call_method1("step", (p, control_period))
+        // A plant written in C or Rust never runs Python's signal handlers: check here.
+        let next = py
+            .check_signals()
+            .and_then(|()| plant.call_method1("step", (p, control_period)))
             .and_then(|r| state_from_python(&r, "plant.step()"));
         match next {
             Ok(nx) => x = nx,
@@ -653,6 +883,11 @@ pub fn metrics<'py>(
         return Err(value_error("period must be finite and > 0 (s)"));
     }
     let n = t.len();
+    if n < 2 {
+        return Err(value_error(format!(
+            "metrics need a record of at least 2 samples, got {n}"
+        )));
+    }
     let tips = super::convert::rows_like(&tip, "tip", n, "time")?;
     let pr = super::convert::rows_like(&pressure, "pressure", n, "time")?;
     let sat = saturated.as_array();

@@ -1,0 +1,118 @@
+"""A run's record streamed to disk: constant memory whatever the run's length.
+
+The simulator hands the record over in chunks of samples (dicts of arrays); :class:`RecordStream`
+appends each chunk to one structured NumPy ``.npy`` file (one field per recorded quantity:
+``time``, ``q``, ``pressure``, ...), written under a temporary name and renamed into place when
+the run ends (or removed if it fails). :func:`load_record` maps the file back without reading it
+into memory (``numpy.load(..., mmap_mode='r')``), so an hour at 1 kHz (3.6 million samples,
+about 0.8 GB on disk) needs no more memory than a chunk.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cilia._io import atomic_path
+
+__all__ = ["CHUNK_SAMPLES", "RecordStream", "load_record"]
+
+CHUNK_SAMPLES = 16384
+"""Samples per chunk handed from the simulator to the stream (a few MB)."""
+
+_HEADER_BYTES = 4096  # fixed-size .npy header, rewritten with the final length at the end
+_MAGIC = b"\x93NUMPY\x01\x00"
+
+
+class RecordStream:
+    """Appends record chunks to a structured ``.npy`` file (a callable for the simulator).
+
+    Besides the samples it keeps what metrics over the whole run need and a bounded record
+    cannot recompute cheaply: per-valve saturation counts and the last sample whose tip error
+    exceeded ``tolerance`` (for the convergence time).
+    """
+
+    def __init__(self, path: str | Path, tolerance: float = 0.0) -> None:
+        self.path = Path(path)
+        self.tolerance = tolerance
+        self._context = atomic_path(self.path, suffix=".npy")
+        self._temporary = self._context.__enter__()
+        self._file = open(self._temporary, "wb")  # noqa: SIM115 - closed in close()
+        self._file.write(b"\0" * _HEADER_BYTES)
+        self.dtype: np.dtype | None = None
+        self.rows = 0
+        self.saturated = np.zeros(2, dtype=np.int64)
+        self.first_time = math.nan
+        self.last_bad: int | None = None  # index of the last sample off by more than tolerance
+        self.last_error = math.nan
+
+    def __call__(self, chunk: dict[str, NDArray]) -> None:
+        if self.dtype is None:
+            self.dtype = np.dtype(
+                [(k, np.asarray(v).dtype, np.shape(v)[1:]) for k, v in chunk.items()]
+            )
+        n = len(chunk["time"])
+        rec = np.empty(n, dtype=self.dtype)
+        for k in self.dtype.names:
+            rec[k] = chunk[k]
+        self._file.write(rec.tobytes())
+        if self.rows == 0 and n:
+            self.first_time = float(rec["time"][0])
+        self.saturated += np.asarray(chunk["saturated"], dtype=bool).sum(axis=0)
+        if "tip_ref" in chunk and n:
+            error = np.linalg.norm(np.asarray(chunk["tip_ref"]) - np.asarray(chunk["tip"]), axis=1)
+            bad = np.flatnonzero(~(error <= self.tolerance))
+            if bad.size:
+                self.last_bad = self.rows + int(bad[-1])
+            self.last_error = float(error[-1])
+        self.rows += n
+
+    def close(self, ok: bool) -> None:
+        """Writes the header; on success renames the file into place, else removes it."""
+        try:
+            if ok and self.dtype is not None:
+                self._file.seek(0)
+                self._file.write(_header(self.dtype, self.rows))
+            self._file.close()
+        finally:
+            if ok and self.dtype is not None:
+                self._context.__exit__(None, None, None)
+            else:
+                with contextlib.suppress(Exception):
+                    self._context.__exit__(RuntimeError, RuntimeError("run failed"), None)
+
+    def saturation_fraction(self) -> tuple[float, float]:
+        """Fraction of the run's samples with each valve saturated."""
+        n = max(self.rows, 1)
+        return (float(self.saturated[0]) / n, float(self.saturated[1]) / n)
+
+    def convergence_index(self) -> int | None:
+        """First sample after which the tip error stays within the tolerance (``None`` if the
+        last one is not)."""
+        if self.rows == 0 or not (self.last_error <= self.tolerance):
+            return None
+        return 0 if self.last_bad is None else self.last_bad + 1
+
+
+def _header(dtype: np.dtype, rows: int) -> bytes:
+    descr = np.lib.format.dtype_to_descr(dtype)
+    text = repr({"descr": descr, "fortran_order": False, "shape": (rows,)})
+    body_len = _HEADER_BYTES - len(_MAGIC) - 2
+    body = text.encode("latin1")
+    if len(body) + 1 > body_len:  # pragma: no cover - the record has a dozen fields
+        raise ValueError("record header too long")
+    body = body + b" " * (body_len - len(body) - 1) + b"\n"
+    return _MAGIC + len(body).to_bytes(2, "little") + body
+
+
+def load_record(path: str | Path) -> dict[str, Any]:
+    """The arrays of a streamed record, memory-mapped (read-only views into the file)."""
+    rec = np.load(Path(path), mmap_mode="r")
+    if rec.dtype.names is None or "time" not in rec.dtype.names:
+        raise ValueError(f"{str(path)!r} is not a streamed cilia record")
+    return {name: rec[name] for name in rec.dtype.names}
