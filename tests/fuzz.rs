@@ -133,7 +133,7 @@ proptest! {
                     prop_assert!(interval > limit);
                     prop_assert_eq!(state, before);
                 }
-                Err(ReferenceError::TimeWentBackwards) => prop_assert!(!(gap >= 0.0)),
+                Err(ReferenceError::TimeWentBackwards) => prop_assert!(gap.is_nan() || gap < 0.0),
                 Err(ReferenceError::NonFinite) => {}
             }
         }

@@ -145,6 +145,8 @@ def simulate(
     x0: Sequence[float] | None = None,
     period: float | None = None,
     progress: Callable[[float], Any] | None = None,
+    memory_budget: int = ...,
+    chunk: tuple[int, Callable[[dict[str, Any]], Any]] | None = None,
 ) -> dict[str, Any]: ...
 def simulate_batch(
     plants: Sequence[ParamsDict],
@@ -159,6 +161,7 @@ def simulate_batch(
     valve_time_constant: float = 0.0,
     x0: Sequence[float] | None = None,
     period: float | None = None,
+    memory_budget: int = ...,
 ) -> list[dict[str, Any]]: ...
 def simulate_external(
     plant: Any,
@@ -167,6 +170,7 @@ def simulate_external(
     control_period: float,
     *,
     record_every: int = 1,
+    memory_budget: int = ...,
 ) -> dict[str, Any]: ...
 def metrics(
     time: F64,
