@@ -156,6 +156,8 @@ class Controller:
     @property
     def path(self) -> TipLoop: ...
     @property
+    def max_interval(self) -> float: ...
+    @property
     def law(self) -> str: ...
     @property
     def gains(self) -> dict[str, Any]: ...
@@ -175,6 +177,8 @@ def simulate(
     x0: Sequence[float] | None = None,
     period: float | None = None,
     progress: Callable[[float], Any] | None = None,
+    memory_budget: int = ...,
+    chunk: tuple[int, Callable[[dict[str, Any]], Any]] | None = None,
 ) -> dict[str, Any]: ...
 def simulate_batch(
     plants: Sequence[ParamsDict],
@@ -189,6 +193,7 @@ def simulate_batch(
     valve_time_constant: float = 0.0,
     x0: Sequence[float] | None = None,
     period: float | None = None,
+    memory_budget: int = ...,
 ) -> list[dict[str, Any]]: ...
 def metrics(
     time: F64,

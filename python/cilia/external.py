@@ -40,10 +40,6 @@ __all__ = ["Estimator", "Sensing", "simulate_external"]
 
 Array = NDArray[np.float64]
 
-# Largest record kept in memory by one run (bytes); longer runs need a longer record period.
-_RECORD_BUDGET = 2 << 30
-
-
 def _number(value: Any, name: str, unit: str, *, low: float = 0.0, strict: bool = True) -> float:
     if isinstance(value, (bool, complex, str, bytes)) or value is None:
         raise ValueError(f"{name} must be a number ({unit}), got {value!r}")
@@ -312,6 +308,7 @@ def simulate_external(
     record_period: float | None = None,
     period: float | None = None,
     model: CiliumParams | None = None,
+    memory_budget: int | None = None,
     progress: bool | Callable[[float], Any] = False,
 ):
     """Closes the loop on a plant behind the external-plant protocol (see the module notes).
@@ -344,6 +341,9 @@ def simulate_external(
     model : CiliumParams, optional
         Kinematics for the tip when the plant does not report one (default: the controller's
         model; open loop: the shipped cilium).
+    memory_budget : int, optional
+        Bytes the record may take (see :func:`cilia.simulate`); a longer run is refused before
+        it starts, with the record period that would fit.
     progress : bool or callable
         Show a progress bar (or call ``progress(fraction)``).
 
@@ -361,7 +361,7 @@ def simulate_external(
         measurement (``kind='measurement'``), or the estimator or controller failed;
         ``.partial`` holds the record up to then. ``KeyboardInterrupt`` carries it too.
     """
-    from cilia.simulation import Controller, Trapezoid, _progress_callback, _steps
+    from cilia.simulation import Controller, Trapezoid, _budget, _progress_callback, _steps
 
     open_loop = isinstance(controller, Trapezoid)
     if not (open_loop or isinstance(controller, Controller)):
@@ -385,11 +385,17 @@ def simulate_external(
     record_every = _steps(record_period, h, "record_period")
     rows = n // record_every + 2
     size = rows * (len(_Record.PAIRS) * 16 + 8 + 8 + 2)
-    if size > _RECORD_BUDGET:
+    budget = _budget(memory_budget)
+    if size > budget:
         raise ValueError(
-            f"the record would need {size / 2**30:.1f} GiB (more than "
-            f"{_RECORD_BUDGET / 2**30:.0f} GiB): choose a record_period of at least "
-            f"{math.ceil(size / _RECORD_BUDGET) * record_every * h:g} s"
+            f"the record would need {size / 2**30:.2f} GiB, more than the memory budget of "
+            f"{budget / 2**30:.2f} GiB: use record_period >= "
+            f"{math.ceil(size / budget) * record_every * h:.4g} s (or raise memory_budget)"
+        )
+    if not open_loop and h > controller._inner.max_interval:
+        raise ValueError(
+            f"control_period must be <= {controller._inner.max_interval} s (the reference "
+            f"integrates at most that between two updates), got {h} s"
         )
     tau = _number(valve_time_constant, "valve_time_constant", "s", strict=False)
     sensing = sensing if sensing is not None else Sensing()

@@ -287,6 +287,12 @@ impl PyController {
         }
     }
 
+    /// The longest interval between two updates that the reference integrates (s).
+    #[getter]
+    fn max_interval(&self) -> f64 {
+        self.inner.clik.max_interval()
+    }
+
     /// `'paper'` or `'robust'`.
     #[getter]
     fn law(&self) -> &'static str {
