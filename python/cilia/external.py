@@ -40,6 +40,7 @@ __all__ = ["Estimator", "Sensing", "simulate_external"]
 
 Array = NDArray[np.float64]
 
+
 def _number(value: Any, name: str, unit: str, *, low: float = 0.0, strict: bool = True) -> float:
     if isinstance(value, (bool, complex, str, bytes)) or value is None:
         raise ValueError(f"{name} must be a number ({unit}), got {value!r}")
@@ -324,7 +325,7 @@ def simulate_external(
         at the first one); a :class:`~cilia.Trapezoid` drives the plant open loop (sampled
         every ``control_period``), e.g. to record data for identification.
     duration, control_period : float
-        Run length and controller period (s); at most 1e8 periods.
+        Run length and controller period (s); at most 1e9 periods.
     sensing : Sensing, optional
         Camera rate, latency and noise for a simulated plant; default: every step's
         measurement arrives at once, noise-free (a rig's own time stamps are honoured).
@@ -368,21 +369,21 @@ def simulate_external(
         raise ValueError("controller must be a cilia.Controller or a cilia.Trapezoid (open loop)")
     if model is not None and not isinstance(model, CiliumParams):
         raise ValueError("model must be a cilia.CiliumParams")
-    for method in ("reset", "step"):
-        if not callable(getattr(plant, method, None)):
-            raise ValueError(f"plant must have a {method}() method")
     h = _number(control_period, "control_period", "s")
     duration = _number(duration, "duration", "s")
     if duration < h:
         raise ValueError(f"duration must be >= control_period ({h} s), got {duration}")
     n_f = round(duration / h)
-    if n_f > 1e8:
+    if n_f > 1e9:
         raise ValueError(
-            f"duration / control_period = {n_f:.3e} updates: at most 1e8 in one run; "
+            f"duration / control_period = {n_f:.3e} updates: at most 1e9 in one run; "
             "split the run or lengthen the control period"
         )
     n = int(n_f)
     record_every = _steps(record_period, h, "record_period")
+    for method in ("reset", "step"):
+        if not callable(getattr(plant, method, None)):
+            raise ValueError(f"plant must have a {method}() method")
     rows = n // record_every + 2
     size = rows * (len(_Record.PAIRS) * 16 + 8 + 8 + 2)
     budget = _budget(memory_budget)
