@@ -21,6 +21,8 @@ One module per step of the pipeline:
 * :mod:`~cilia.identify.validation` — the identified model simulated with the measured
   pressures (:func:`validate`);
 * :mod:`~cilia.identify.refinement` — output-error refinement of the ratios;
+* :mod:`~cilia.identify.coupled` — the coupled-drag formulation (:func:`identify_coupled`):
+  ``D(q) = d ∫ J_sᵀ J_s ds`` instead of eq. (2), what a continuum cilium needs;
 * :mod:`~cilia.identify.report` — :class:`IdentificationReport`;
 * :mod:`~cilia.identify.fit` — :func:`identify`, which runs them in order.
 
@@ -37,6 +39,7 @@ the maximum-likelihood estimate for white curvature noise), which needs no deriv
 
 from __future__ import annotations
 
+from cilia.identify.coupled import CoupledFit, identify_coupled
 from cilia.identify.data import IdentificationData, PressureRecord, identification_data
 from cilia.identify.fit import identify
 from cilia.identify.refinement import Refinement
@@ -52,6 +55,7 @@ from cilia.identify.validation import Validation, validate
 
 __all__ = [
     "COUPLING_THRESHOLD",
+    "CoupledFit",
     "PARAMETER_NAMES",
     "RATIO_NAMES",
     "Coupling",
@@ -64,5 +68,6 @@ __all__ = [
     "Validation",
     "identification_data",
     "identify",
+    "identify_coupled",
     "validate",
 ]
