@@ -16,7 +16,7 @@ use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix}
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
 use crate::reference::{
-    clik_advance, clik_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
+    reference_advance, reference_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
 };
 use crate::trajectory::TipPath;
 use core::fmt;
@@ -173,12 +173,14 @@ impl PressureLaw {
         }
     }
 
-    /// The robust default: feed-forward + PI with loop gain 10 and integral rate 20 1/s
-    /// ([`Self::feedforward_pid`]). On the default cilium with ±10–20% parameter errors and a
-    /// 1 kHz sampled loop it tracks the design loop to < 1% of its size; the closed-loop
-    /// segment poles sit near −(1 + 10)/τ ≈ −140 1/s, stable for sample rates down to ~100 Hz.
+    /// The robust default: feed-forward + PI with loop gain 1.5 and integral rate 15 1/s
+    /// ([`Self::feedforward_pid`]): what the sampled-loop design of the Python package
+    /// (`cilia.gains`) gives a 1-kHz loop on the default cilium with a margin for a continuum
+    /// cilium's unmodelled fast response (a feedthrough of 30% of the static gain within one
+    /// period may not get a loop gain above 1/2: `β L ≤ 0.5`). A loop gain of 10 tracks the
+    /// model itself tighter but chatters at the Nyquist rate on a Cosserat rod (DESIGN.md §10).
     pub fn robust(model: &CiliumParams) -> Self {
-        Self::feedforward_pid(model, 10.0, 20.0, 0.0)
+        Self::feedforward_pid(model, 1.5, 15.0, 0.0)
     }
 
     /// Feed-forward + PID with gains relative to the model's static gain `k_i/a_i` (the
@@ -318,7 +320,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
         if !(t.is_finite() && finite2(q) && finite2(qd)) {
             return Err(ControlError::NonFiniteMeasurement);
         }
-        let (reference, _) = clik_start(&self.model.length, &self.clik, &self.path, t, q);
+        let (reference, _) = reference_start(&self.model.length, &self.clik, &self.path, t, q);
         Ok(TrackingState {
             reference,
             integral: Vector2::zeros(),
@@ -338,7 +340,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             return Err(ControlError::NonFiniteMeasurement);
         }
         let mut reference = state.reference;
-        let r = clik_advance(
+        let r = reference_advance(
             &self.model.length,
             &self.clik,
             &self.path,

@@ -36,14 +36,17 @@
 //!     }
 //!     x = rk4_step(&plant, &x, &pressure, dt).unwrap();
 //! }
-//! // After 3 s the tip is on the desired loop (about 2.2 mm across) to within 1%.
+//! // After 3 s the tip is on the desired loop (about 2.2 mm across) to within 2%: the
+//! // feedback's loop gain is kept low (1.5) so that a real, continuum cilium cannot make it
+//! // chatter (DESIGN.md §10); the integral action takes out the stiffness error over cycles.
 //! let tip = cilia::kinematics::tip(&model.length, &x.q).position;
-//! assert!((path.sample(3.0).position - tip).norm() < 0.01 * 2.2e-3);
+//! assert!((path.sample(3.0).position - tip).norm() < 0.02 * 2.2e-3);
 //! ```
 #![cfg_attr(not(feature = "std"), no_std)]
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod branch;
 pub mod control;
 pub mod drag;
 pub mod dynamics;
@@ -56,6 +59,7 @@ pub mod metrics;
 pub mod params;
 pub mod pressure;
 pub mod quadrature;
+pub mod reach;
 pub mod reference;
 #[cfg(feature = "std")]
 pub mod schedule;

@@ -15,13 +15,29 @@
 
 use crate::kinematics::tip;
 use crate::math::sqrt;
-use crate::trajectory::{PathSample, TipPath};
+use crate::trajectory::{BranchSample, PathSample, TipPath};
 use nalgebra::{Matrix2, Vector2};
+
+/// Which space the reference converges in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReferenceMode {
+    /// The paper's eq. (4), corrected: closed-loop inverse kinematics in tip space. Near the
+    /// straight pose it can settle on the unreachable branch (DESIGN.md §10).
+    Tip,
+    /// Convergence in curvature space to the path's own branch `q_b(t)` (for paths that know
+    /// it, see [`crate::branch`]; others fall back to [`ReferenceMode::Tip`]):
+    /// `q̄' = q_b' + κ (q_b − q̄)`, solved exactly, so the reference never leaves the reachable
+    /// branch, has no singularity and costs the same for any interval.
+    Curvature,
+}
 
 /// Settings of the reference generator.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClikConfig {
-    /// Tip error convergence rate `κ` (1/s); the paper uses 10.
+    /// Where the reference converges: [`ReferenceMode::Tip`] (the paper) by default.
+    pub mode: ReferenceMode,
+    /// Tip error convergence rate `κ` (1/s); the paper uses 10. In curvature mode it is the
+    /// rate at which `q̄` converges to the branch.
     pub kappa: f64,
     /// Damping switches on when `σ_min(J) < singular_threshold · (L1 + L2)² / 2`. The design loop
     /// never comes near it; the straight pose is at `σ_min = 0`.
@@ -37,6 +53,7 @@ pub struct ClikConfig {
 impl Default for ClikConfig {
     fn default() -> Self {
         Self {
+            mode: ReferenceMode::Tip,
             kappa: 10.0,
             singular_threshold: 0.02,
             max_step: 2e-3,
@@ -61,6 +78,8 @@ pub struct ClikState {
     pub t: f64,
     /// `q̄`, `q̄'`, `q̄''` and the rest at `t`.
     pub sample: ReferenceSample,
+    /// Curvature mode: `q_b(t) − q̄(t)`, which decays as `e^{−κt}` (zero in tip mode).
+    pub offset: Vector2<f64>,
 }
 
 /// Everything the reference generator knows at one time.
@@ -251,7 +270,14 @@ pub fn clik_start<P: TipPath + ?Sized>(
     q0: &Vector2<f64>,
 ) -> (ClikState, ReferenceSample) {
     let r = clik_rates(length, cfg, path, t0, q0);
-    (ClikState { t: t0, sample: r }, r)
+    (
+        ClikState {
+            t: t0,
+            sample: r,
+            offset: Vector2::zeros(),
+        },
+        r,
+    )
 }
 
 /// Advances `q̄` to time `t` and returns the reference there.
@@ -298,6 +324,7 @@ pub fn clik_advance<P: TipPath + ?Sized>(
         *state = ClikState {
             t: t_next,
             sample: r,
+            offset: Vector2::zeros(),
         };
         sample = Some(r);
     }
@@ -313,4 +340,99 @@ pub fn clik_advance<P: TipPath + ?Sized>(
         }
         _ => Err(ReferenceError::NonFinite),
     }
+}
+
+/// The reference at `q̄ = q_b − e`, `q̄' = q_b' + κ e`, `q̄'' = q_b'' − κ² e` (curvature mode),
+/// with the tip, desired tip and condition number for reporting.
+#[inline]
+fn branch_sample<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    t: f64,
+    b: &BranchSample,
+    e: &Vector2<f64>,
+) -> ReferenceSample {
+    let q = b.q - e;
+    let k = tip(length, &q);
+    let sing = smallest_singular(&k.jacobian);
+    let det_abs = sqrt(sing.mu_min * sing.mu_max);
+    ReferenceSample {
+        q,
+        qd: b.qd + e * cfg.kappa,
+        qdd: b.qdd - e * (cfg.kappa * cfg.kappa),
+        tip_desired: path.sample(t).position,
+        tip: k.position,
+        condition: if det_abs > 0.0 {
+            sing.mu_max / det_abs
+        } else {
+            f64::INFINITY
+        },
+        damping: 0.0,
+    }
+}
+
+/// Starts the reference at `q̄(t0) = q0` in the mode of `cfg` (curvature mode needs a path with
+/// a branch; without one it starts in tip mode).
+pub fn reference_start<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    t0: f64,
+    q0: &Vector2<f64>,
+) -> (ClikState, ReferenceSample) {
+    match (cfg.mode, path.curvature(t0)) {
+        (ReferenceMode::Curvature, Some(b)) => {
+            let e = b.q - q0;
+            let r = branch_sample(length, cfg, path, t0, &b, &e);
+            (
+                ClikState {
+                    t: t0,
+                    sample: r,
+                    offset: e,
+                },
+                r,
+            )
+        }
+        _ => clik_start(length, cfg, path, t0, q0),
+    }
+}
+
+/// Advances the reference to time `t` in the mode of `cfg`. In curvature mode the offset
+/// from the branch decays exactly, `e(t) = e(t0) e^{−κ (t − t0)}`: one path evaluation for any
+/// interval (bounded work, no sub-steps).
+pub fn reference_advance<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    state: &mut ClikState,
+    t: f64,
+) -> Result<ReferenceSample, ReferenceError> {
+    if cfg.mode == ReferenceMode::Tip {
+        return clik_advance(length, cfg, path, state, t);
+    }
+    let Some(b) = path.curvature(t) else {
+        return clik_advance(length, cfg, path, state, t);
+    };
+    let span = t - state.t;
+    if span.is_nan() || span < 0.0 {
+        return Err(ReferenceError::TimeWentBackwards);
+    }
+    let e = state.offset * libm::exp(-cfg.kappa * span);
+    let r = branch_sample(length, cfg, path, t, &b, &e);
+    if !(r
+        .q
+        .iter()
+        .chain(r.qd.iter())
+        .chain(r.qdd.iter())
+        .all(|v| v.is_finite()))
+    {
+        return Err(ReferenceError::NonFinite);
+    }
+    *state = ClikState {
+        t,
+        sample: r,
+        offset: e,
+    };
+    Ok(r)
 }

@@ -36,6 +36,11 @@ pub const DEFAULT_MEMORY_BUDGET: usize = 2 << 30;
 /// where a run starts may not be where it goes (DESIGN.md §4).
 pub const STABILITY_CHECK_EVERY: usize = 256;
 
+/// Longest a valve may stay saturated without a break before a closed-loop run is stopped
+/// (s): a reference that needs pressures the valves cannot give is an error, not a result
+/// (DESIGN.md §10, "Reach"). Transients (a start off the loop) saturate for a fraction of it.
+pub const MAX_SATURATION: f64 = 1.0;
+
 /// The observer of [`simulate_observed`] is called at least every this many plant steps, so
 /// that a run can be cancelled promptly (1024 steps take well under a millisecond).
 pub const OBSERVE_EVERY: usize = 1024;
@@ -74,6 +79,9 @@ pub struct SimulationConfig {
     pub memory_budget: usize,
     /// Plant steps between stability checks along the run; 0 checks only at `t = 0`.
     pub stability_check_every: usize,
+    /// Longest uninterrupted saturation of a valve before the run stops (s),
+    /// [`MAX_SATURATION`] by default; `f64::INFINITY` never stops.
+    pub max_saturation: f64,
 }
 
 impl SimulationConfig {
@@ -89,6 +97,7 @@ impl SimulationConfig {
             max_bend_rate: MAX_BEND_RATE,
             memory_budget: DEFAULT_MEMORY_BUDGET,
             stability_check_every: STABILITY_CHECK_EVERY,
+            max_saturation: MAX_SATURATION,
         }
     }
 
@@ -131,6 +140,9 @@ impl SimulationConfig {
         }
         if !(self.max_bend > 0.0 && self.max_bend_rate > 0.0) {
             return bad("max_bend/max_bend_rate", "> 0");
+        }
+        if self.max_saturation.is_nan() || self.max_saturation <= 0.0 {
+            return bad("max_saturation", "> 0 (s)");
         }
         Ok(())
     }
@@ -223,6 +235,17 @@ pub enum SimulationErrorKind {
         /// The error.
         error: ControlError,
     },
+    /// A valve stayed saturated for longer than [`SimulationConfig::max_saturation`].
+    Saturated {
+        /// Segment (0 = base).
+        segment: usize,
+        /// When the saturation began (s).
+        since: f64,
+        /// When the run stopped (s).
+        time: f64,
+        /// What the controller asked for when it stopped (Pa).
+        asked: f64,
+    },
 }
 
 /// A failed run: what went wrong and everything recorded up to then.
@@ -297,6 +320,20 @@ impl fmt::Display for SimulationErrorKind {
             Self::Control { time, error } => {
                 write!(f, "controller failed at t = {time:.6} s: {error}")
             }
+            Self::Saturated {
+                segment,
+                since,
+                time,
+                asked,
+            } => write!(
+                f,
+                "valve {} stayed saturated from t = {since:.3} s to {time:.3} s (asking for \
+                 {:.1} kPa at the end): the reference needs pressures the valves cannot give; \
+                 design the loop inside the cilium's reach (TipLoop.design with the cilium, \
+                 cilia.reach)",
+                segment + 1,
+                asked / 1e3
+            ),
         }
     }
 }
@@ -522,6 +559,7 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
         return Err(fail(stopped(0.0)));
     }
     let report_every = (n / 100).clamp(1, OBSERVE_EVERY);
+    let mut saturated_since: [Option<f64>; 2] = [None; 2];
     for k in 1..=n {
         if k % report_every == 0 && !observer(k as f64 / n as f64) {
             return Err(fail(stopped((k - 1) as f64 * cfg.dt)));
@@ -606,6 +644,21 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
             };
             if tau == 0.0 {
                 ext.valve = command.pressure;
+            }
+            for i in 0..2 {
+                match (command.saturated[i], saturated_since[i]) {
+                    (false, _) => saturated_since[i] = None,
+                    (true, None) => saturated_since[i] = Some(t),
+                    (true, Some(since)) if t - since > cfg.max_saturation => {
+                        return Err(fail(SimulationErrorKind::Saturated {
+                            segment: i,
+                            since,
+                            time: t,
+                            asked: command.unsaturated[i],
+                        }));
+                    }
+                    _ => {}
+                }
             }
         }
         if (k % cfg.record_every == 0 || k == n) && !recorder.record(sample(t, &ext, command)) {

@@ -6,6 +6,7 @@
 //! truncated Fourier loop in Cartesian space. Either can be scaled about its area centroid to a
 //! requested area ratio — the paper's "approximately 10% larger" loop.
 
+use crate::branch::{fit_branch, loop_size, BranchError};
 use crate::kinematics::tip;
 use crate::math::{sin_cos, sqrt};
 use core::f64::consts::PI;
@@ -26,10 +27,36 @@ pub struct PathSample {
     pub acceleration: Vector2<f64>,
 }
 
+/// Curvatures of a path's reachable branch with two time derivatives (DESIGN.md §10).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BranchSample {
+    /// `q_b` (1/m).
+    pub q: Vector2<f64>,
+    /// `q_b'` (1/(m·s)).
+    pub qd: Vector2<f64>,
+    /// `q_b''` (1/(m·s²)).
+    pub qdd: Vector2<f64>,
+}
+
 /// Anything that gives a desired tip position with two time derivatives.
 pub trait TipPath {
     /// The desired tip state at time `t` (s).
     fn sample(&self, t: f64) -> PathSample;
+
+    /// The curvatures that trace the path on its reachable branch, for paths that know them
+    /// (see [`crate::branch`]); `None` otherwise.
+    fn curvature(&self, _t: f64) -> Option<BranchSample> {
+        None
+    }
+}
+
+/// A loop's curvatures on its reachable branch, for segment lengths `length`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Branch {
+    /// `q_b(φ)` (1/m).
+    pub curve: FourierCurve,
+    /// Segment lengths the branch was solved for (m).
+    pub length: [f64; 2],
 }
 
 /// A planar periodic curve `c(φ) = c0 + Σ_{k=1}^{order} (a_k cos kφ + b_k sin kφ)`.
@@ -157,6 +184,7 @@ pub struct TipLoop {
     scale: f64,
     centroid: Vector2<f64>,
     base_area: f64,
+    branch: Option<Branch>,
 }
 
 /// Samples per loop for the area and centroid integrals. The integrands are smooth and periodic,
@@ -227,6 +255,11 @@ impl TipLoop {
             });
         }
         let centroid = Vector2::new(mx * dphi / (2.0 * area), my * dphi / (2.0 * area));
+        // A loop drawn in curvature space is its own branch.
+        let branch = match shape {
+            LoopShape::Curvature { curve, length } => Some(Branch { curve, length }),
+            LoopShape::Cartesian(_) => None,
+        };
         Ok(Self {
             shape,
             frequency,
@@ -234,11 +267,13 @@ impl TipLoop {
             scale: 1.0,
             centroid,
             base_area: area,
+            branch,
         })
     }
 
     /// The same loop scaled about its area centroid so that its area is `ratio` times the
-    /// unscaled one (the paper's larger loop is `ratio ≈ 1.1`).
+    /// unscaled one (the paper's larger loop is `ratio ≈ 1.1`). A loop with a curvature branch
+    /// gets the scaled loop's branch, solved from the unscaled one (see [`crate::branch`]).
     pub fn with_area_ratio(mut self, ratio: f64) -> Result<Self, LoopError> {
         if !(ratio.is_finite() && ratio > 0.0) {
             return Err(LoopError {
@@ -246,8 +281,63 @@ impl TipLoop {
                 requirement: "finite and > 0",
             });
         }
+        let previous = self.branch;
         self.scale = sqrt(ratio);
+        self.branch = match (previous, self.shape) {
+            (_, LoopShape::Curvature { curve, length }) if self.scale == 1.0 => {
+                Some(Branch { curve, length })
+            }
+            (Some(b), _) => {
+                let seed = match self.shape {
+                    LoopShape::Curvature { curve, .. } => curve,
+                    LoopShape::Cartesian(_) => b.curve,
+                };
+                let fitted = self
+                    .solve_branch(b.length, |phase, _| seed.eval(phase).value)
+                    .map_err(|_| LoopError {
+                        field: "area ratio",
+                        requirement: "one the cilium reaches on one curvature branch \
+                                      (TipLoop::with_branch says why not)",
+                    })?;
+                Some(Branch {
+                    curve: fitted,
+                    length: b.length,
+                })
+            }
+            (None, _) => None,
+        };
         Ok(self)
+    }
+
+    /// The loop's curvature branch for segment lengths `length`, solved by continuation around
+    /// the loop from `seed` (curvatures near the tip at phase 0 on the wanted branch): what a
+    /// Cartesian loop needs for a curvature-space reference.
+    pub fn with_branch(
+        mut self,
+        length: [f64; 2],
+        seed: Vector2<f64>,
+    ) -> Result<Self, BranchError> {
+        let curve = self.solve_branch(length, |_, previous| previous.copied().unwrap_or(seed))?;
+        self.branch = Some(Branch { curve, length });
+        Ok(self)
+    }
+
+    fn solve_branch(
+        &self,
+        length: [f64; 2],
+        seed: impl Fn(f64, Option<&Vector2<f64>>) -> Vector2<f64>,
+    ) -> Result<FourierCurve, BranchError> {
+        fit_branch(
+            &length,
+            |phase| self.point_at_phase(phase),
+            seed,
+            loop_size(self.area()),
+        )
+    }
+
+    /// The loop's curvature branch, if it has one.
+    pub fn branch(&self) -> Option<&Branch> {
+        self.branch.as_ref()
     }
 
     /// The same loop at another frequency.
@@ -336,5 +426,17 @@ impl TipPath for TipLoop {
             velocity: c.d1 * (self.scale * w),
             acceleration: c.d2 * (self.scale * w * w),
         }
+    }
+
+    #[inline]
+    fn curvature(&self, t: f64) -> Option<BranchSample> {
+        let b = self.branch.as_ref()?;
+        let w = 2.0 * PI * self.frequency;
+        let c = b.curve.eval(w * t + self.phase);
+        Some(BranchSample {
+            q: c.value,
+            qd: c.d1 * w,
+            qdd: c.d2 * (w * w),
+        })
     }
 }

@@ -224,8 +224,12 @@ def track(
     _check_folder(output, {"--config": config, "--model": model})
     plant = _load_params(config, "--config")
     ctl_model = _load_params(model, "--model") if model else plant
-    path = cilia.TipLoop.design(ctl_model.length, frequency).with_area_ratio(area_scale)
-    controller = cilia.Controller(ctl_model, path, law.value)
+    # The design loop fitted inside the controller model's reach at this frequency; a larger
+    # --area-scale than the reach allows is refused with the largest feasible one.
+    try:
+        path = cilia.TipLoop.design(ctl_model, frequency).with_area_ratio(area_scale)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="--area-scale/--frequency") from None
     mode = (
         timing.value
         if timing is not Timing.auto
@@ -243,7 +247,9 @@ def track(
             )
         steps = max(1, round(1.0 / control_rate / dt))
         control_period = steps * dt
-    start = [1.35 / ctl_model.length[0], 0.8 / ctl_model.length[1], 0.0, 0.0]
+    controller = cilia.Controller(ctl_model, path, law.value, control_period=control_period or 1e-3)
+    # Start at rest where the loop starts (its curvatures at phase 0).
+    start = [*path.start_curvature, 0.0, 0.0]
     _run(
         output,
         fmt,

@@ -152,7 +152,9 @@ def run_case(
         wave = open_loop_wave or Trapezoid(period=1.0 / frequency)
         kwargs.update(pressure=wave, x0=None)
     else:
-        ctl = Controller(model, path, scheme.law)
+        # The study runs the paper's fixed loop even where it leaves the reach, and reports the
+        # saturation instead of stopping (DESIGN.md §10; users get the refusal by default).
+        ctl = Controller(model, path, scheme.law, check_reach=False)
         kwargs.update(
             controller=ctl,
             timing=scheme.timing,
@@ -160,7 +162,7 @@ def run_case(
             x0=design_start(model) if start is None else [start[0], start[1], 0.0, 0.0],
         )
     try:
-        res = simulate(plant, **kwargs)
+        res = simulate(plant, max_saturation=math.inf, **kwargs)
     except SimulationError as e:
         partial = getattr(e, "partial", None)
         return Case(scheme.name, frequency, area_ratio, path.area, None, partial, str(e))
@@ -308,9 +310,10 @@ def _batch(
     common = dict(duration=duration, dt=dt, record_period=2e-3, period=path.period, on_error="nan")
     if scheme.law is None:
         return simulate_batch(plants, pressure=Trapezoid(period=path.period), **common)
-    controllers = [Controller(model, path, scheme.law) for _ in plants]
+    controllers = [Controller(model, path, scheme.law, check_reach=False) for _ in plants]
     return simulate_batch(
         plants,
+        max_saturation=math.inf,
         controllers=controllers,
         timing=scheme.timing,
         control_period=scheme.control_period,

@@ -94,6 +94,12 @@ class Sensing:
             tuple(_number(v, "sensing noise", "1/m", strict=False) for v in pair),
         )
 
+    @property
+    def delay(self) -> float:
+        """Mean delay of what the controller sees (s): the latency plus half a frame interval
+        (a frame is held until the next arrives); what :mod:`cilia.gains` designs for."""
+        return self.latency + (0.5 / self.rate if self.rate is not None else 0.0)
+
     @classmethod
     def camera(
         cls,
@@ -310,6 +316,7 @@ def simulate_external(
     period: float | None = None,
     model: CiliumParams | None = None,
     memory_budget: int | None = None,
+    max_saturation: float = 1.0,
     progress: bool | Callable[[float], Any] = False,
 ):
     """Closes the loop on a plant behind the external-plant protocol (see the module notes).
@@ -345,6 +352,9 @@ def simulate_external(
     memory_budget : int, optional
         Bytes the record may take (see :func:`cilia.simulate`); a longer run is refused before
         it starts, with the record period that would fit.
+    max_saturation : float
+        Longest a valve may stay saturated without a break (s; ``inf`` for no limit) before the
+        run stops with ``kind='saturated'`` (see :func:`cilia.simulate`).
     progress : bool or callable
         Show a progress bar (or call ``progress(fraction)``).
 
@@ -399,6 +409,12 @@ def simulate_external(
             f"integrates at most that between two updates), got {h} s"
         )
     tau = _number(valve_time_constant, "valve_time_constant", "s", strict=False)
+    if isinstance(max_saturation, bool) or not (
+        isinstance(max_saturation, (int, float)) and max_saturation > 0
+    ):
+        raise ValueError(
+            f"max_saturation must be > 0 (s; inf for no limit), got {max_saturation!r}"
+        )
     sensing = sensing if sensing is not None else Sensing()
     if not isinstance(sensing, Sensing):
         raise ValueError("sensing must be a cilia.Sensing")
@@ -448,6 +464,7 @@ def simulate_external(
     held_qd = np.zeros(2)
     prev_frame: tuple[float, Array] | None = None
     started = False
+    saturated_since: list[float | None] = [None, None]
     t = 0.0
     try:
         for k in range(n + 1):
@@ -498,6 +515,25 @@ def simulate_external(
                 raise _failure(str(e), "controller", record, metric_period, desired_area) from e
             if estimator is not False:
                 estimator.command(command)
+            if not open_loop:
+                last = controller.last
+                for i in range(2):
+                    if not last["saturated"][i]:
+                        saturated_since[i] = None
+                    elif saturated_since[i] is None:
+                        saturated_since[i] = t
+                    elif t - saturated_since[i] > max_saturation:
+                        raise _failure(
+                            f"valve {i + 1} stayed saturated from t = {saturated_since[i]:.3f} s "
+                            f"to {t:.3f} s (asking for {last['unsaturated'][i] / 1e3:.1f} kPa at "
+                            "the end): the reference needs pressures the valves cannot give; "
+                            "design the loop inside the cilium's reach (TipLoop.design with the "
+                            "cilium, cilia.reach)",
+                            "saturated",
+                            record,
+                            metric_period,
+                            desired_area,
+                        )
             if k % record_every == 0 or k == n:
                 record.add(
                     t,

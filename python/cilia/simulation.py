@@ -19,6 +19,7 @@ import dataclasses
 import io
 import math
 import os
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +53,45 @@ DEFAULT_MEMORY_BUDGET = 2 << 30
 environment variable ``CILIA_MEMORY_BUDGET`` (bytes) says otherwise. A run whose record would
 not fit is refused before it starts, with the record period that would fit; ``stream_to=``
 writes the record to a file as the run goes instead (constant memory)."""
+
+
+MAX_SATURATION = 1.0
+"""Longest a valve may stay saturated without a break in a closed-loop run (s) by default."""
+
+
+def _pair_of(value: Any) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if isinstance(value, tuple):
+        return value  # type: ignore[return-value]
+    return (value, value)
+
+
+def _check_reach(model: CiliumParams, path: TipLoop) -> None:
+    """Refuses a loop whose inverse dynamics on ``model`` leaves the valve limits."""
+    span = _cilia.loop_pressure_range(model.to_dict(), path)
+    if span is None:
+        return
+    low, high = span
+    bad = [
+        i
+        for i in range(2)
+        if low[i] < model.pressure_min[i] - 1e-9 * abs(model.pressure_max[i])
+        or high[i] > model.pressure_max[i] * (1 + 1e-9)
+    ]
+    if not bad:
+        return
+    best = _cilia.loop_largest_area_ratio(model.to_dict(), path, 0.0, path.scale**2)
+    needs = "; ".join(
+        f"segment {i + 1} needs {low[i] / 1e3:.1f} to {high[i] / 1e3:.1f} kPa where the valve "
+        f"gives {model.pressure_min[i] / 1e3:.0f} to {model.pressure_max[i] / 1e3:.0f} kPa"
+        for i in bad
+    )
+    raise ValueError(
+        f"the loop is out of the cilium's reach at {path.frequency:g} cycle/s: {needs}. The "
+        f"largest feasible area ratio of this loop is {best:.3f} (TipLoop.with_area_ratio); "
+        "TipLoop.design(cilium, frequency) fits one inside; check_reach=False runs it anyway"
+    )
 
 
 def _budget(memory_budget: int | None) -> int:
@@ -218,14 +258,43 @@ class Controller:
         The controller's model of the cilium (identified parameters, in practice); it may
         differ from the plant it drives.
     path : TipLoop
-        Desired tip loop (``TipLoop.design(...)``, ``TipLoop.cartesian(...)``, ...).
+        Desired tip loop (``TipLoop.design(cilium, f)``, ``TipLoop.cartesian(...)``, ...).
     law : {'paper', 'robust'}
-        ``'paper'``: computed torque (eq. 5), gains ``kp = kd = 100`` unless given.
-        ``'robust'``: model inverse dynamics along the reference plus per-segment PID in
-        pressure units, gains ``kp = loop_gain·k/a``, ``ki = kp·integral_rate``,
-        ``kd = kp·derivative_time`` unless ``kp``/``ki``/``kd`` are given.
+        ``'paper'``: computed torque (eq. 5), gains ``kp = kd = 100`` unless given; its
+        reference is the paper's tip-space CLIK (eq. 4). It works only in continuous time on
+        its own model (DESIGN.md §6): it is the reference, not the law for a real cilium.
+        ``'robust'``: the model's inverse dynamics along the reference plus per-segment PI(D) in
+        pressure units, with gains designed for the sampled loop (:mod:`cilia.gains`) from
+        ``control_period``, ``sensing`` and ``feedthrough`` unless ``kp``/``ki`` or
+        ``loop_gain``/``integral_rate`` are given (then their margins are checked and a
+        warning says when they are unsafe); its reference converges in curvature space on the
+        loop's reachable branch.
+    kp, ki, kd : float or (float, float), optional
+        Gains in pressure units (Pa per 1/m, Pa per (1/m)·s, Pa per 1/(m·s)).
+    loop_gain, integral_rate, derivative_time : float, optional
+        Robust law: ``kp = loop_gain·k/a``, ``ki = kp·integral_rate`` (1/s),
+        ``kd = kp·derivative_time`` (s, default 0).
     kappa : float
-        CLIK convergence rate (1/s); the paper uses 10.
+        Reference convergence rate (1/s); the paper uses 10.
+    reference : {'tip', 'curvature'}, optional
+        Where the reference converges (default: 'tip' for the paper's law, 'curvature' for the
+        robust law).
+    control_period : float
+        The period the robust law's gains are designed for (s); run it at that period.
+    sensing : Sensing, optional
+        The measurement the gains must tolerate (latency plus half a frame interval of
+        delay); default: a measurement every period, no latency.
+    feedthrough : float
+        Unmodelled fast response the gains must tolerate, a fraction of the static gain in
+        [0, 1] (default 0.3; see :mod:`cilia.gains`).
+    check_reach : bool
+        Refuse (``ValueError``, naming the largest feasible area ratio) a loop whose inverse
+        dynamics on the model needs pressures outside the valve limits.
+
+    Attributes
+    ----------
+    design : GainDesign or None
+        The robust law's gains and margins.
 
     Notes
     -----
@@ -243,18 +312,27 @@ class Controller:
         kp: float | Sequence[float] | None = None,
         ki: float | Sequence[float] | None = None,
         kd: float | Sequence[float] | None = None,
-        loop_gain: float = 10.0,
-        integral_rate: float = 20.0,
+        loop_gain: float | None = None,
+        integral_rate: float | None = None,
         derivative_time: float = 0.0,
         kappa: float = 10.0,
         singular_threshold: float = 0.02,
+        reference: str | None = None,
+        control_period: float = 1e-3,
+        sensing: Any = None,
+        feedthrough: float = 0.3,
+        check_reach: bool = True,
     ) -> None:
+        from cilia import gains as gain_design
+
         if not isinstance(model, CiliumParams):
             raise ValueError("model must be a cilia.CiliumParams")
         if not isinstance(path, TipLoop):
             raise ValueError("path must be a cilia.TipLoop")
         if not isinstance(law, str):
             raise ValueError(f"law must be 'paper' or 'robust', got {law!r}")
+        if reference is not None and reference not in ("tip", "curvature"):
+            raise ValueError(f"reference must be 'tip' or 'curvature', got {reference!r}")
         gains = {}
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
             if value is None:
@@ -269,25 +347,89 @@ class Controller:
             else:
                 gains[name] = _check.numbers_of(value, 2, name, "gains (one per segment)")
         kp, ki, kd = gains["kp"], gains["ki"], gains["kd"]
-        loop_gain = _check.number(loop_gain, "loop_gain")
-        integral_rate = _check.number(integral_rate, "integral_rate")
         derivative_time = _check.number(derivative_time, "derivative_time")
         kappa = _check.number(kappa, "kappa")
         singular_threshold = _check.number(singular_threshold, "singular_threshold")
+        control_period = _check.positive(control_period, "control_period")
         self.params = model
+        self.design = None
+        robust = law in ("robust", "feedforward_pid")
+        designed: dict[str, Any] = {}
+        if robust:
+            delay = 0.0
+            if sensing is not None:
+                from cilia.external import Sensing
+
+                if not isinstance(sensing, Sensing):
+                    raise ValueError("sensing must be a cilia.Sensing")
+                delay = sensing.delay
+            by_hand = any(v is not None for v in (kp, ki, loop_gain, integral_rate))
+            design = gain_design.design_gains(
+                model, control_period=control_period, delay=delay, feedthrough=feedthrough
+            )
+            if by_hand:
+                static = [model.stiffness[i] / model.area[i] for i in range(2)]
+                lg = _check.number(loop_gain, "loop_gain") if loop_gain is not None else None
+                rate = (
+                    _check.number(integral_rate, "integral_rate")
+                    if integral_rate is not None
+                    else None
+                )
+                kp_pair = _pair_of(kp) or (
+                    tuple(lg * g for g in static) if lg is not None else design.kp
+                )
+                ki_pair = _pair_of(ki) or (
+                    tuple(k * rate for k in kp_pair)
+                    if rate is not None
+                    else tuple(
+                        k * s.integral_rate for k, s in zip(kp_pair, design.segments, strict=True)
+                    )
+                )
+                design = gain_design.loop_margins(
+                    model,
+                    kp_pair,
+                    ki_pair,
+                    control_period=control_period,
+                    delay=delay,
+                    feedthrough=feedthrough,
+                )
+                problems = [
+                    f"segment {i + 1}: " + "; ".join(s.problems())
+                    for i, s in enumerate(design.segments)
+                    if not s.safe
+                ]
+                if problems:
+                    safe = gain_design.design_gains(
+                        model, control_period=control_period, delay=delay, feedthrough=feedthrough
+                    )
+                    warnings.warn(
+                        "the robust law's gains are beyond the safe range for a "
+                        f"{1e3 * control_period:g}-ms loop: "
+                        + "; ".join(problems)
+                        + ". Largest safe loop gains: "
+                        + ", ".join(f"{s.loop_gain:.3g}" for s in safe.segments)
+                        + " (cilia.gains)",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+            self.design = design
+            designed = {"kp": design.kp, "ki": design.ki}
+        elif loop_gain is not None or integral_rate is not None:
+            raise ValueError("loop_gain and integral_rate apply only to law='robust'")
         self._inner = _cilia.Controller(
             model.to_dict(),
             path,
             law,
-            kp=kp,
-            ki=ki,
+            kp=designed.get("kp", kp),
+            ki=designed.get("ki", ki),
             kd=kd,
-            loop_gain=loop_gain,
-            integral_rate=integral_rate,
             derivative_time=derivative_time,
             kappa=kappa,
             singular_threshold=singular_threshold,
+            reference=reference,
         )
+        if check_reach:
+            _check_reach(model, self._inner.path)
         # Bound methods of the Rust object: no Python frame per call on the hot path.
         self.step = self._inner.step
         self.step_values = self._inner.step_values
@@ -576,6 +718,7 @@ def simulate(
     progress: bool | Callable[[float], Any] = False,
     memory_budget: int | None = None,
     stream_to: str | Path | None = None,
+    max_saturation: float = MAX_SATURATION,
 ) -> SimulationResult:
     """Simulates the built-in plant (RK4 at ``dt``) driven open or closed loop.
 
@@ -611,6 +754,10 @@ def simulate(
         Write the record to this ``.npy`` file as the run goes (constant memory; see
         :mod:`cilia.stream`); the result's arrays are then memory-mapped views of the file.
         The file appears only once the run succeeded.
+    max_saturation : float
+        Closed loop: longest a valve may stay saturated without a break (s, > 0; ``inf`` for
+        no limit) before the run stops with ``SimulationError(kind='saturated')``: a reference
+        the valves cannot follow is an error, not a result (default 1 s).
 
     Raises
     ------
@@ -668,6 +815,7 @@ def simulate(
             period=period,
             progress=callback,
             memory_budget=budget,
+            max_saturation=_check.number(max_saturation, "max_saturation", finite=False),
             **kwargs,
         )
         ok = True
@@ -734,6 +882,7 @@ def simulate_batch(
     period: float | None = None,
     on_error: str = "raise",
     memory_budget: int | None = None,
+    max_saturation: float = MAX_SATURATION,
 ) -> dict[str, Any]:
     """Runs many plants in parallel (one Rust thread per core) and stacks the results.
 
@@ -741,7 +890,8 @@ def simulate_batch(
     dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
     :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``) and ``ok``
     (a bool array). With ``on_error='nan'`` failed runs are NaN-filled instead of raising.
-    All records together must fit in ``memory_budget`` (see :func:`simulate`). Ctrl-C (or
+    All records together must fit in ``memory_budget`` (see :func:`simulate`); runs whose valves
+    stay saturated longer than ``max_saturation`` fail (see :func:`simulate`). Ctrl-C (or
     SIGTERM under the ``cilia`` command) stops every run within a millisecond or so and raises.
     """
     if on_error not in ("raise", "nan"):
@@ -773,6 +923,7 @@ def simulate_batch(
         x0=_x0(x0),
         period=period,
         memory_budget=_budget(memory_budget),
+        max_saturation=_check.number(max_saturation, "max_saturation", finite=False),
         **kwargs,
     )
     errors = [r.get("error") for r in raw]

@@ -4,7 +4,7 @@
 use super::convert::{params_from_dict, params_to_dict, value_error};
 use super::paths::PyTipLoop;
 use crate::control::{ControlOutput, Controller, PressureLaw, TrackingController, TrackingState};
-use crate::reference::ClikConfig;
+use crate::reference::{ClikConfig, ReferenceMode};
 use crate::trajectory::TipLoop;
 use nalgebra::Vector2;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -55,10 +55,53 @@ fn check_gain(v: f64, name: &str) -> PyResult<f64> {
     }
 }
 
+/// The path with its curvature branch for the model's segment lengths: the path's own when it
+/// has one for them, else solved by continuation (from the existing branch, or from a few
+/// curvatures bent the pneumatic way, `q > 0`, keeping the first whose branch has `q > 0` on
+/// average).
+fn branch_for(path: &TipLoop, length: [f64; 2]) -> PyResult<TipLoop> {
+    if let Some(b) = path.branch() {
+        let same = (0..2).all(|i| (b.length[i] - length[i]).abs() <= 1e-12 * length[i]);
+        if same {
+            return Ok(*path);
+        }
+        let seed = b.curve.eval(0.0).value;
+        return path.with_branch(length, seed).map_err(|e| {
+            value_error(format!(
+                "the loop's curvature branch for the model's lengths: {e}"
+            ))
+        });
+    }
+    let mut last = None;
+    for t1 in [0.8, 0.4, 1.3] {
+        for t2 in [0.8, 0.4, 1.3] {
+            let seed = Vector2::new(t1 / length[0], t2 / length[1]);
+            match path.with_branch(length, seed) {
+                Ok(p)
+                    if p.branch()
+                        .is_some_and(|b| b.curve.mean.iter().all(|m| *m > 0.0)) =>
+                {
+                    return Ok(p)
+                }
+                Ok(_) => {}
+                Err(e) => last = Some(e),
+            }
+        }
+    }
+    Err(value_error(match last {
+        Some(e) => {
+            format!("no curvature branch with q > 0 traces this loop ({e}); use reference='tip'")
+        }
+        None => "no curvature branch with q > 0 traces this loop; use reference='tip'".into(),
+    }))
+}
+
 /// The paper's two-stage controller (or its robust variant) with its memory.
 #[pyclass(module = "cilia._cilia", name = "Controller")]
 pub struct PyController {
     pub inner: TrackingController<TipLoop>,
+    /// The cilium the path was designed for, if any (kept for `path`).
+    cilium: Option<crate::params::CiliumParams>,
     state: Option<TrackingState>,
     last: Option<ControlOutput>,
     law_name: &'static str,
@@ -98,8 +141,9 @@ impl PyController {
 #[pymethods]
 impl PyController {
     #[new]
-    #[pyo3(signature = (model, path, law = "paper", *, kp = None, ki = None, kd = None, loop_gain = 10.0,
-                        integral_rate = 20.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02))]
+    #[pyo3(signature = (model, path, law = "paper", *, kp = None, ki = None, kd = None, loop_gain = 1.5,
+                        integral_rate = 15.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02,
+                        reference = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: &Bound<'_, PyDict>,
@@ -113,6 +157,7 @@ impl PyController {
         derivative_time: f64,
         kappa: f64,
         singular_threshold: f64,
+        reference: Option<&str>,
     ) -> PyResult<Self> {
         let model = params_from_dict(model)?;
         if !(kappa.is_finite() && kappa > 0.0) {
@@ -172,14 +217,35 @@ impl PyController {
                 )));
             }
         };
+        // The paper's law keeps the paper's tip-space reference (eq. 4); the robust law converges
+        // in curvature space on the loop's reachable branch (DESIGN.md §10).
+        let mode = match reference.unwrap_or(if law_name == "paper" {
+            "tip"
+        } else {
+            "curvature"
+        }) {
+            "tip" => ReferenceMode::Tip,
+            "curvature" => ReferenceMode::Curvature,
+            other => {
+                return Err(value_error(format!(
+                    "reference must be 'tip' or 'curvature', not '{other}'"
+                )));
+            }
+        };
         let clik = ClikConfig {
+            mode,
             kappa,
             singular_threshold,
             ..ClikConfig::default()
         };
+        let loop_path = if mode == ReferenceMode::Curvature {
+            branch_for(&path.inner, model.length)?
+        } else {
+            path.inner
+        };
         Ok(Self {
             inner: TrackingController {
-                path: path.inner,
+                path: loop_path,
                 clik,
                 model,
                 law,
@@ -187,6 +253,7 @@ impl PyController {
             state: None,
             last: None,
             law_name,
+            cilium: path.cilium,
         })
     }
 
@@ -284,6 +351,7 @@ impl PyController {
     fn path(&self) -> PyTipLoop {
         PyTipLoop {
             inner: self.inner.path,
+            cilium: self.cilium,
         }
     }
 
@@ -323,10 +391,7 @@ impl PyController {
             "Controller(law='{}', kappa={}, path={})",
             self.law_name,
             self.inner.clik.kappa,
-            PyTipLoop {
-                inner: self.inner.path
-            }
-            .__repr__()
+            PyTipLoop::new(self.inner.path).__repr__()
         )
     }
 }

@@ -30,6 +30,8 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(convert::fit_diagonal_damping, m)?)?;
     m.add_function(wrap_pyfunction!(convert::slender_body_coefficient, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(paths::loop_pressure_range, m)?)?;
+    m.add_function(wrap_pyfunction!(paths::loop_largest_area_ratio, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::simulate_batch, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::metrics, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_sample, m)?)?;

@@ -12,7 +12,7 @@ use crate::reference::ReferenceSample;
 use crate::schedule::{Interpolation, PressureSchedule};
 use crate::simulate::{
     simulate_batch_cancellable, simulate_into, simulate_observed, ControlTiming, Recorder, Sample,
-    SimulationConfig, SimulationError, SimulationErrorKind, Trajectory,
+    SimulationConfig, SimulationError, SimulationErrorKind, Trajectory, MAX_SATURATION,
 };
 use crate::trajectory::TipLoop;
 use nalgebra::Vector2;
@@ -153,6 +153,17 @@ fn schedule_from_parts(
 }
 
 #[allow(clippy::too_many_arguments)]
+/// The longest saturation a closed-loop run accepts (s): > 0, `inf` for no limit.
+fn saturation_limit(value: f64) -> PyResult<f64> {
+    if value > 0.0 {
+        Ok(value)
+    } else {
+        Err(value_error(format!(
+            "max_saturation must be > 0 (s; inf for no limit), got {value}"
+        )))
+    }
+}
+
 fn config(
     duration: f64,
     dt: f64,
@@ -373,6 +384,7 @@ fn simulation_error(
         ),
         SimulationErrorKind::Cancelled { .. } => ("cancelled", None),
         SimulationErrorKind::Control { .. } => ("controller", None),
+        SimulationErrorKind::Saturated { .. } => ("saturated", None),
         SimulationErrorKind::Model(_) => ("model", None),
         _ => ("invalid", None),
     };
@@ -512,7 +524,7 @@ fn source_from_args(
 #[pyfunction]
 #[pyo3(signature = (plant, duration, dt, *, controller = None, trapezoid = None, schedule = None, timing = "sampled",
                     control_every = 1, record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, progress = None,
-                    memory_budget = DEFAULT_BUDGET, chunk = None))]
+                    memory_budget = DEFAULT_BUDGET, chunk = None, max_saturation = MAX_SATURATION))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -531,10 +543,11 @@ pub fn simulate<'py>(
     progress: Option<Py<PyAny>>,
     memory_budget: usize,
     chunk: Option<(usize, Py<PyAny>)>,
+    max_saturation: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = params_from_dict(plant)?;
     let source = source_from_args(controller, trapezoid, schedule)?;
-    let cfg = config(
+    let mut cfg = config(
         duration,
         dt,
         timing,
@@ -542,6 +555,7 @@ pub fn simulate<'py>(
         record_every,
         valve_time_constant,
     )?;
+    cfg.max_saturation = saturation_limit(max_saturation)?;
     check_period(period)?;
     check_control_period(&source, &cfg)?;
     let x0 = initial_state(x0)?;
@@ -623,7 +637,8 @@ fn check_control_period(source: &Source, cfg: &SimulationConfig) -> PyResult<()>
 /// result dict, or `{"error": message, "kind": ..., "partial": record}` for a failed run.
 #[pyfunction]
 #[pyo3(signature = (plants, duration, dt, *, controllers = None, trapezoid = None, timing = "sampled", control_every = 1,
-                    record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, memory_budget = DEFAULT_BUDGET))]
+                    record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, memory_budget = DEFAULT_BUDGET,
+                    max_saturation = MAX_SATURATION))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_batch<'py>(
     py: Python<'py>,
@@ -639,6 +654,7 @@ pub fn simulate_batch<'py>(
     x0: Option<&Bound<'py, PyAny>>,
     period: Option<f64>,
     memory_budget: usize,
+    max_saturation: f64,
 ) -> PyResult<Bound<'py, PyList>> {
     let plants: Vec<CiliumParams> = plants
         .iter()
@@ -663,7 +679,7 @@ pub fn simulate_batch<'py>(
             ))
         }
     };
-    let cfg = config(
+    let mut cfg = config(
         duration,
         dt,
         timing,
@@ -671,6 +687,7 @@ pub fn simulate_batch<'py>(
         record_every,
         valve_time_constant,
     )?;
+    cfg.max_saturation = saturation_limit(max_saturation)?;
     check_period(period)?;
     for source in &sources {
         check_control_period(source, &cfg)?;

@@ -38,7 +38,7 @@ def test_track_writes_npz_and_reaches_the_loop(tmp_path):
             "--frequency",
             "1.0",
             "--area-scale",
-            "1.1",
+            "1.05",
             "--cycles",
             "3",
             "-o",
@@ -53,6 +53,17 @@ def test_track_writes_npz_and_reaches_the_loop(tmp_path):
     m = json.loads((out / "metrics.json").read_text())["metrics"]
     assert m["area_ratio"] == pytest.approx(1.0, abs=0.02)
     assert "swept / desired area" in r.output
+
+
+def test_track_refuses_a_loop_beyond_the_reach_naming_the_largest(tmp_path):
+    # The design loop fills the cilium's reach at 1 cycle/s (with a 10% margin); 1.3 times its
+    # area would need pressures the valves do not give.
+    r = runner.invoke(
+        app, ["track", "--frequency", "1.0", "--area-scale", "1.3", "-o", str(tmp_path / "x")]
+    )
+    assert r.exit_code == 2
+    assert "the largest feasible area ratio is 1.0" in r.output
+    assert not (tmp_path / "x").exists()
 
 
 def test_paper_law_runs_in_continuous_time_by_default(tmp_path):

@@ -16,5 +16,5 @@ def test_quickstart_runs_and_its_comments_are_true(capsys):
     exec(compile(code, "README quickstart", "exec"), namespace)
     run, open_loop, loop = namespace["run"], namespace["open_loop"], namespace["loop"]
     assert run.metrics.area_ratio == pytest.approx(1.0, abs=1e-3)
-    assert run.metrics.tracking_rms < 2e-7
-    assert open_loop.metrics.swept_area / loop.area == pytest.approx(0.31, abs=0.01)
+    assert run.metrics.tracking_rms < 1e-6
+    assert open_loop.metrics.swept_area / loop.area == pytest.approx(0.16, abs=0.01)

@@ -159,7 +159,8 @@ def test_an_external_plant_in_c_is_interruptible(params, loop):
         threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         try:
             cilia.simulate_external(Plant(), cilia.Controller(p, loop, "robust"),
-                                    duration=1e6, control_period=1e-3, record_period=100.0)
+                                    duration=1e6, control_period=1e-3, record_period=100.0,
+                                    max_saturation=float("inf"))
         except KeyboardInterrupt:
             print("KeyboardInterrupt")
         """

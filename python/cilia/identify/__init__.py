@@ -55,9 +55,9 @@ from cilia.identify.validation import Validation, validate
 
 __all__ = [
     "COUPLING_THRESHOLD",
-    "CoupledFit",
     "PARAMETER_NAMES",
     "RATIO_NAMES",
+    "CoupledFit",
     "Coupling",
     "IdentificationData",
     "IdentificationReport",

@@ -1,0 +1,292 @@
+"""Feedback gains designed for the sampled loop a real cilium runs in (DESIGN.md §10).
+
+The robust law (feed-forward of the model's inverse dynamics along the reference plus PI on
+``q̄ − q`` in pressure units) leaves the feedback only the model's errors to correct. Its gains
+must respect what the loop does not model. Per segment, in units of the static gain
+``g = a/k`` (so that ``L = k_p g`` is the loop gain), the design uses:
+
+* **the model's slow mode**: ``q`` follows the pressure as a first-order lag of time constant
+  ``τ = D_ii(q_c)/k`` at the loop's centre ``q_c`` (inertia relaxes in ~25 µs, DESIGN.md §4),
+  held for each control period ``h``: ``G(z) = (1 − φ)/(z − φ)``, ``φ = e^{−h/τ}``;
+* **the measurement's delay**: the sensing latency plus half a frame interval (a camera's
+  frame is held until the next one), ``e^{−jω θ}``;
+* **a margin for unmodelled fast dynamics**: a continuum cilium's segment-mean curvature moves
+  faster than the lag in its first milliseconds (its higher bending modes); bounded as a
+  direct feedthrough of up to ``β`` of the static gain, of either sign, within one period.
+
+The PI controller ``C(z) = L (1 + ω_i h z/(z − 1))`` with ``ω_i = ω_c/4`` (``ω_c`` the loop's
+crossover) is the largest ``L`` (found by bisection) for which the model's loop has a gain
+margin ≥ 2 and a phase margin ≥ 45°, and the feedthrough cannot destabilize it:
+``β |C S| ≤ 1/2`` at every frequency (small-gain theorem with a factor-2 margin; ``S`` the
+model loop's sensitivity). :class:`GainDesign` reports all of it; :func:`loop_margins` gives
+the same measures for gains chosen by hand.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cilia.params import CiliumParams
+
+__all__ = ["GainDesign", "SegmentDesign", "design_gains", "loop_margins"]
+
+#: Gain margin, phase margin (degrees) and feedthrough small-gain bound the design keeps.
+MIN_GAIN_MARGIN = 2.0
+MIN_PHASE_MARGIN = 45.0
+MAX_FEEDTHROUGH_GAIN = 0.5
+
+
+@dataclass(frozen=True)
+class SegmentDesign:
+    """The sampled loop of one segment with given gains, and its margins.
+
+    Attributes
+    ----------
+    loop_gain : float
+        ``L = k_p a/k`` (dimensionless).
+    integral_rate : float
+        ``ω_i = k_i/k_p`` (1/s).
+    kp, ki : float
+        Gains in pressure units (Pa per 1/m, Pa per (1/m)·s).
+    time_constant : float
+        ``τ`` of the model's slow mode (s).
+    delay : float
+        Measurement delay assumed (s).
+    crossover : float
+        Frequency where ``|L(e^{jωh})| = 1`` (rad/s); NaN when the loop gain stays below 1.
+    gain_margin : float
+        Factor by which the loop gain can grow before instability (inf if never).
+    phase_margin : float
+        Degrees (inf when there is no crossover).
+    feedthrough_gain : float
+        ``max_ω β |C S|``: below 1 the assumed fast dynamics cannot destabilize the loop.
+    """
+
+    loop_gain: float
+    integral_rate: float
+    kp: float
+    ki: float
+    time_constant: float
+    delay: float
+    crossover: float
+    gain_margin: float
+    phase_margin: float
+    feedthrough_gain: float
+
+    @property
+    def safe(self) -> bool:
+        """Whether the margins meet the design's bounds."""
+        return (
+            self.gain_margin >= MIN_GAIN_MARGIN
+            and self.phase_margin >= MIN_PHASE_MARGIN
+            and self.feedthrough_gain <= MAX_FEEDTHROUGH_GAIN
+        )
+
+    def problems(self) -> list[str]:
+        """What falls short, in words."""
+        out = []
+        if self.gain_margin < MIN_GAIN_MARGIN:
+            out.append(f"gain margin {self.gain_margin:.2f} < {MIN_GAIN_MARGIN}")
+        if self.phase_margin < MIN_PHASE_MARGIN:
+            out.append(f"phase margin {self.phase_margin:.0f}° < {MIN_PHASE_MARGIN:.0f}°")
+        if self.feedthrough_gain > MAX_FEEDTHROUGH_GAIN:
+            out.append(
+                f"the fast response assumed unmodelled gets a loop gain of "
+                f"{self.feedthrough_gain:.2f} > {MAX_FEEDTHROUGH_GAIN} (it would chatter at the "
+                "Nyquist rate on a continuum cilium)"
+            )
+        return out
+
+
+@dataclass(frozen=True)
+class GainDesign:
+    """Gains of both segments and what they were designed for.
+
+    Attributes
+    ----------
+    segments : (SegmentDesign, SegmentDesign)
+    control_period : float
+        ``h`` (s).
+    delay : float
+        Measurement delay assumed (s).
+    feedthrough : float
+        ``β`` (fraction of the static gain).
+    """
+
+    segments: tuple[SegmentDesign, SegmentDesign]
+    control_period: float
+    delay: float
+    feedthrough: float
+
+    @property
+    def kp(self) -> tuple[float, float]:
+        """Proportional gains (Pa per 1/m)."""
+        return (self.segments[0].kp, self.segments[1].kp)
+
+    @property
+    def ki(self) -> tuple[float, float]:
+        """Integral gains (Pa per (1/m)·s)."""
+        return (self.segments[0].ki, self.segments[1].ki)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values (JSON-ready)."""
+        return {
+            "control_period": self.control_period,
+            "delay": self.delay,
+            "feedthrough": self.feedthrough,
+            "segments": [s.__dict__.copy() for s in self.segments],
+        }
+
+    def summary(self) -> str:
+        """One line per segment: gains and margins."""
+        lines = [
+            f"gains for a {1e3 * self.control_period:g}-ms loop, measurement delay "
+            f"{1e3 * self.delay:.1f} ms, unmodelled feedthrough {self.feedthrough:g}:"
+        ]
+        for i, s in enumerate(self.segments):
+            lines.append(
+                f"  segment {i + 1}: loop gain {s.loop_gain:.3g}, integral rate "
+                f"{s.integral_rate:.3g} 1/s (kp {s.kp:.4g} Pa m, ki {s.ki:.4g} Pa m/s); "
+                f"gain margin {s.gain_margin:.2f}, phase margin {s.phase_margin:.0f}°, "
+                f"feedthrough loop gain {s.feedthrough_gain:.2f}"
+            )
+        return "\n".join(lines)
+
+
+def _time_constants(model: CiliumParams, centre: Any) -> tuple[float, float]:
+    from cilia.model import Cilium
+
+    d = Cilium(model).damping_matrix(np.asarray(centre, dtype=float))
+    return (float(d[0, 0] / model.stiffness[0]), float(d[1, 1] / model.stiffness[1]))
+
+
+def _analyse(
+    loop_gain: float, integral_rate: float, tau: float, h: float, delay: float, beta: float
+) -> tuple[float, float, float, float]:
+    """Crossover, gain margin, phase margin, feedthrough gain of one segment's loop."""
+    w = np.geomspace(1e-3 / tau, math.pi / h, 4000)
+    z = np.exp(1j * w * h)
+    phi = math.exp(-h / tau)
+    plant = (1.0 - phi) / (z - phi) * np.exp(-1j * w * delay)
+    controller = loop_gain * (1.0 + integral_rate * h * z / (z - 1.0))
+    open_loop = controller * plant
+    sensitivity = 1.0 / (1.0 + open_loop)
+    feedthrough = float(beta * np.max(np.abs(controller * sensitivity)))
+    mag = np.abs(open_loop)
+    phase = np.unwrap(np.angle(open_loop))
+    # Gain margin: where the phase first falls through -180°.
+    below = np.flatnonzero(phase <= -math.pi)
+    gain_margin = math.inf if below.size == 0 else float(1.0 / mag[below[0]])
+    above = np.flatnonzero(mag >= 1.0)
+    if above.size == 0:
+        return math.nan, gain_margin, math.inf, feedthrough
+    k = above[-1]
+    crossover = float(w[k])
+    phase_margin = float(180.0 + math.degrees(phase[k]))
+    return crossover, gain_margin, phase_margin, feedthrough
+
+
+def loop_margins(
+    model: CiliumParams,
+    kp: tuple[float, float],
+    ki: tuple[float, float],
+    *,
+    control_period: float,
+    delay: float = 0.0,
+    feedthrough: float = 0.3,
+    centre: Any = None,
+) -> GainDesign:
+    """The margins of given gains (Pa per 1/m, Pa per (1/m)·s) in the sampled loop."""
+    centre = _centre(model) if centre is None else centre
+    taus = _time_constants(model, centre)
+    segments = []
+    for i in range(2):
+        g = model.area[i] / model.stiffness[i]
+        loop_gain = kp[i] * g
+        rate = ki[i] / kp[i] if kp[i] > 0 else 0.0
+        c, gm, pm, ft = _analyse(loop_gain, rate, taus[i], control_period, delay, feedthrough)
+        segments.append(SegmentDesign(loop_gain, rate, kp[i], ki[i], taus[i], delay, c, gm, pm, ft))
+    return GainDesign((segments[0], segments[1]), control_period, delay, feedthrough)
+
+
+def _centre(model: CiliumParams) -> tuple[float, float]:
+    """The middle of the quasi-static reach (1/m): where the design loop is centred."""
+    return tuple(
+        0.5 * model.area[i] * (model.pressure_min[i] + model.pressure_max[i]) / model.stiffness[i]
+        for i in range(2)
+    )
+
+
+def design_gains(
+    model: CiliumParams,
+    *,
+    control_period: float = 1e-3,
+    delay: float = 0.0,
+    feedthrough: float = 0.3,
+    centre: Any = None,
+) -> GainDesign:
+    """PI gains for the sampled loop (module notes).
+
+    Parameters
+    ----------
+    model : CiliumParams
+        The controller's model (identified).
+    control_period : float
+        Controller period ``h`` (s), > 0.
+    delay : float
+        Measurement delay (s), >= 0: the sensing latency plus half the frame interval (a
+        1-frame-late 100-fps camera: 15 ms; ``cilia.Sensing.delay`` gives it).
+    feedthrough : float
+        ``β``, the unmodelled fast response as a fraction of the static gain, in [0, 1]
+        (default 0.3: a segment-mean curvature of a rod moves up to that much within a few
+        milliseconds beyond what the lag predicts).
+    centre : (float, float), optional
+        Curvatures (1/m) where the time constants are taken (default: the middle of the
+        reach).
+
+    Returns
+    -------
+    GainDesign
+    """
+    for name, value, low in (("control_period", control_period, 0.0),):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
+            raise ValueError(f"{name} must be finite and > 0 (s), got {value!r}")
+    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay >= 0):
+        raise ValueError(f"delay must be finite and >= 0 (s), got {delay!r}")
+    if not (isinstance(feedthrough, (int, float)) and 0.0 <= feedthrough <= 1.0):
+        raise ValueError(f"feedthrough must be in [0, 1], got {feedthrough!r}")
+    centre = _centre(model) if centre is None else centre
+    taus = _time_constants(model, centre)
+    h = float(control_period)
+    segments = []
+    for i in range(2):
+        tau = taus[i]
+
+        def trial(loop_gain: float, tau: float = tau) -> tuple[float, tuple]:
+            # ω_i from the proportional loop's crossover, ω_c ≈ sqrt(L² − 1)/τ, at most 1/(4h)
+            # and at least 1/τ (an integral slower than the plant does nothing useful).
+            wc = math.sqrt(max(loop_gain**2 - 1.0, 0.0)) / tau
+            rate = min(max(wc / 4.0, 1.0 / tau), 0.25 / h)
+            return rate, _analyse(loop_gain, rate, tau, h, delay, feedthrough)
+
+        def ok(loop_gain: float) -> bool:
+            _, (_, gm, pm, ft) = trial(loop_gain)
+            return gm >= MIN_GAIN_MARGIN and pm >= MIN_PHASE_MARGIN and ft <= MAX_FEEDTHROUGH_GAIN
+
+        lo, hi = 0.0, 100.0
+        if ok(hi):
+            lo = hi
+        else:
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        loop_gain = lo
+        rate, (c, gm, pm, ft) = trial(loop_gain)
+        g = model.area[i] / model.stiffness[i]
+        kp = loop_gain / g
+        segments.append(SegmentDesign(loop_gain, rate, kp, kp * rate, tau, delay, c, gm, pm, ft))
+    return GainDesign((segments[0], segments[1]), h, float(delay), float(feedthrough))
