@@ -18,6 +18,7 @@ use crate::pressure::TrapezoidWave;
 use crate::reference::{
     reference_advance, reference_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
 };
+use crate::tip_learning::{Corrected, TipCorrection, TipLearning, TipLearningError};
 use crate::trajectory::TipPath;
 use core::fmt;
 use nalgebra::Vector2;
@@ -216,6 +217,9 @@ pub struct TrackingController<P: TipPath> {
     pub model: CiliumParams,
     /// Pressure law.
     pub law: PressureLaw,
+    /// Learning of the reference's curvature branch from measured tips
+    /// ([`TrackingController::learn_tip`]); `None` for none (the paper).
+    pub tip_learning: Option<TipLearning>,
 }
 
 /// Memory of a [`TrackingController`].
@@ -229,6 +233,8 @@ pub struct TrackingState {
     /// valve was within its limits (for anti-windup). The last update's time is the
     /// reference's, `reference.t`.
     pub saturation_sign: [f64; 2],
+    /// The branch correction learned from tips (zero without tip learning).
+    pub correction: TipCorrection,
 }
 
 impl<P: TipPath> TrackingController<P> {
@@ -239,7 +245,46 @@ impl<P: TipPath> TrackingController<P> {
             clik: ClikConfig::default(),
             model,
             law: PressureLaw::paper(),
+            tip_learning: None,
         }
+    }
+
+    /// Learns from the tip `measured` (m) at time `t` (a camera frame's exposure time) when tip
+    /// learning is on, no valve was saturated at the last update and the reference has
+    /// converged to the loop (its offset below 2% of each curvature range); otherwise does
+    /// nothing.
+    /// Allocation-free, bounded work.
+    pub fn learn_tip(
+        &self,
+        state: &mut TrackingState,
+        t: f64,
+        measured: &Vector2<f64>,
+    ) -> Result<(), TipLearningError> {
+        let Some(learning) = self.tip_learning else {
+            return Ok(());
+        };
+        if state.saturation_sign.iter().any(|s| *s != 0.0) {
+            return Ok(());
+        }
+        let m = &self.model;
+        let range = Vector2::new(
+            m.area[0] * (m.pressure_max[0] - m.pressure_min[0]) / m.stiffness[0],
+            m.area[1] * (m.pressure_max[1] - m.pressure_min[1]) / m.stiffness[1],
+        );
+        // Nor while the reference is still converging to the loop (a start off it): the tip
+        // error then is the transient's, not the kinematics'.
+        let offset = state.reference.offset;
+        if (0..2).any(|i| offset[i].abs() > 0.02 * range[i].abs()) {
+            return Ok(());
+        }
+        learning.learn(
+            &mut state.correction,
+            &self.path,
+            &m.length,
+            &range,
+            t,
+            measured,
+        )
     }
 
     /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`.
@@ -325,6 +370,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             reference,
             integral: Vector2::zeros(),
             saturation_sign: [0.0; 2],
+            correction: TipCorrection::default(),
         })
     }
 
@@ -340,13 +386,29 @@ impl<P: TipPath> Controller for TrackingController<P> {
             return Err(ControlError::NonFiniteMeasurement);
         }
         let mut reference = state.reference;
-        let r = reference_advance(
-            &self.model.length,
-            &self.clik,
-            &self.path,
-            &mut reference,
-            t,
-        )?;
+        let r = match self.tip_learning {
+            Some(learning) => {
+                let corrected = Corrected {
+                    path: &self.path,
+                    correction: &state.correction,
+                    harmonics: learning.harmonics,
+                };
+                reference_advance(
+                    &self.model.length,
+                    &self.clik,
+                    &corrected,
+                    &mut reference,
+                    t,
+                )?
+            }
+            None => reference_advance(
+                &self.model.length,
+                &self.clik,
+                &self.path,
+                &mut reference,
+                t,
+            )?,
+        };
         let dt = t - state.reference.t;
         let (unsaturated, integral) = self.law_pressure(state, dt, &r, q, qd);
         if !finite2(&unsaturated) {

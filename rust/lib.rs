@@ -65,6 +65,7 @@ pub mod reference;
 pub mod schedule;
 #[cfg(feature = "std")]
 pub mod simulate;
+pub mod tip_learning;
 pub mod trajectory;
 
 #[cfg(feature = "python")]

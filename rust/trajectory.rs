@@ -48,6 +48,11 @@ pub trait TipPath {
     fn curvature(&self, _t: f64) -> Option<BranchSample> {
         None
     }
+
+    /// The loop's phase `φ(t)` (rad) and angular frequency (rad/s), for periodic paths.
+    fn phase(&self, _t: f64) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 /// A loop's curvatures on its reachable branch, for segment lengths `length`.
@@ -426,6 +431,12 @@ impl TipPath for TipLoop {
             velocity: c.d1 * (self.scale * w),
             acceleration: c.d2 * (self.scale * w * w),
         }
+    }
+
+    #[inline]
+    fn phase(&self, t: f64) -> Option<(f64, f64)> {
+        let w = 2.0 * PI * self.frequency;
+        Some((w * t + self.phase, w))
     }
 
     #[inline]

@@ -245,3 +245,68 @@ fn a_loop_across_the_singular_line_cannot_be_scaled_on_one_branch() {
     assert!(path.with_area_ratio(1.05).is_err());
     assert!(path.with_area_ratio(1.0).is_ok());
 }
+
+#[test]
+fn tip_learning_cancels_a_periodic_kinematic_mismatch() {
+    // The "camera" sees the model's tip displaced by a periodic offset d(φ) (what a continuum
+    // cilium's shape does to its tip): curvature feedback cannot see it, tip learning removes
+    // it from the measured tip error within a few cycles.
+    use cilia::tip_learning::TipLearning;
+    let p = CiliumParams::nominal();
+    let path = design_loop(&p, 0.5, 0.1).unwrap();
+    let size = 2.0 * (path.area() / core::f64::consts::PI).sqrt();
+    let controller = TrackingController {
+        law: PressureLaw::robust(&p),
+        clik: ClikConfig {
+            mode: ReferenceMode::Curvature,
+            ..ClikConfig::default()
+        },
+        tip_learning: Some(TipLearning::default()),
+        ..TrackingController::paper(path, p)
+    };
+    let offset = |t: f64| {
+        let (phi, _) = path.phase(t).unwrap();
+        Vector2::new(
+            0.04 * size * phi.cos(),
+            0.03 * size * (phi + 0.5).sin() + 0.01 * size,
+        )
+    };
+    let dt = 5e-5;
+    let mut x = State::at_rest(path.curvature(0.0).unwrap().q);
+    let mut memory = controller.start(0.0, &x.q, &x.qd).unwrap();
+    let mut pressure = Vector2::zeros();
+    let cycles = 8;
+    let mut rms = vec![0.0; cycles];
+    let mut count = vec![0.0; cycles];
+    let steps = (cycles as f64 * path.period() / dt).round() as usize;
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        if k % 20 == 0 {
+            pressure = controller
+                .update(&mut memory, t, &x.q, &x.qd)
+                .unwrap()
+                .pressure;
+        }
+        if k % 200 == 0 {
+            // A 100-fps camera frame.
+            let seen = tip(&p.length, &x.q).position + offset(t);
+            controller.learn_tip(&mut memory, t, &seen).unwrap();
+            let c = ((t / path.period()) as usize).min(cycles - 1);
+            rms[c] += (path.sample(t).position - seen).norm_squared();
+            count[c] += 1.0;
+        }
+        x = rk4_step(&p, &x, &pressure, dt).unwrap();
+    }
+    let rms: Vec<f64> = rms
+        .iter()
+        .zip(&count)
+        .map(|(s, n)| (s / n).sqrt() / size)
+        .collect();
+    // 3% of the loop's size at first, falling by e every 1/rate = 2 cycles.
+    assert!(rms[0] > 0.02, "the offset must show at first: {rms:?}");
+    assert!(
+        rms[cycles - 1] < 0.05 * rms[0],
+        "learning did not remove it: {rms:?}"
+    );
+    assert!(rms.windows(2).all(|w| w[1] < w[0]), "not monotone: {rms:?}");
+}

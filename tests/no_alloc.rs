@@ -147,6 +147,37 @@ fn main() {
                 .is_err());
         },
     );
+    let learning = TrackingController {
+        law: PressureLaw::robust(&plant),
+        clik: cilia::reference::ClikConfig {
+            mode: cilia::reference::ReferenceMode::Curvature,
+            ..cilia::reference::ClikConfig::default()
+        },
+        tip_learning: Some(cilia::tip_learning::TipLearning::default()),
+        ..TrackingController::paper(path, plant)
+    };
+    let mut memory = learning
+        .start(0.0, &Vector2::new(400.0, 150.0), &Vector2::zeros())
+        .unwrap();
+    count("curvature reference with tip learning", || {
+        for k in 1..2000 {
+            let t = k as f64 * 1e-3;
+            let out = learning
+                .update(
+                    &mut memory,
+                    t,
+                    &Vector2::new(400.0, 150.0),
+                    &Vector2::zeros(),
+                )
+                .unwrap();
+            sink += out.pressure[0];
+            if k % 10 == 0 {
+                learning
+                    .learn_tip(&mut memory, t, &Vector2::new(1e-3, 7e-3))
+                    .unwrap();
+            }
+        }
+    });
     assert!(sink.is_finite());
     println!("no allocation on the per-step path");
 }

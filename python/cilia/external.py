@@ -69,6 +69,8 @@ class Sensing:
         Time from a frame's exposure to its arrival at the controller (s), >= 0.
     noise : float or (float, float)
         Standard deviation of white noise added to each measured curvature (1/m), >= 0.
+    tip_noise : float
+        Standard deviation of white noise added to each coordinate of a measured tip (m).
     seed : int
         Seed of the noise.
     """
@@ -76,6 +78,7 @@ class Sensing:
     rate: float | None = None
     latency: float = 0.0
     noise: float | tuple[float, float] = 0.0
+    tip_noise: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -92,6 +95,9 @@ class Sensing:
             self,
             "noise",
             tuple(_number(v, "sensing noise", "1/m", strict=False) for v in pair),
+        )
+        object.__setattr__(
+            self, "tip_noise", _number(self.tip_noise, "sensing tip_noise", "m", strict=False)
         )
 
     @property
@@ -113,7 +119,8 @@ class Sensing:
         """A camera at ``fps`` frames/s whose frames arrive ``latency_frames`` frames late, with
         noise given as a fraction of each segment's quasi-static range ``a_i P_max,i / k_i``
         of ``params`` (default: the shipped cilium); e.g. ``Sensing.camera(100, noise=0.005)``
-        is 100 fps, one frame late, 0.5% noise."""
+        is 100 fps, one frame late, 0.5% noise. The tip's noise is the lateral displacement
+        that the tip segment's curvature noise makes at its end, ``σ_q2 L2²/2``."""
         fps = _number(fps, "fps", "frames/s")
         latency_frames = _number(latency_frames, "latency_frames", "frames", strict=False)
         fraction = _number(noise, "noise", "fraction of the range", strict=False)
@@ -123,6 +130,7 @@ class Sensing:
             rate=fps,
             latency=latency_frames / fps,
             noise=(fraction * scale[0], fraction * scale[1]),
+            tip_noise=0.5 * fraction * scale[1] * p.length[1] ** 2,
             seed=seed,
         )
 
@@ -442,7 +450,7 @@ def simulate_external(
     rng = np.random.default_rng(sensing.seed)
     noise = np.asarray(sensing.noise, dtype=np.float64)
     record = _Record(rows)
-    pending: deque[tuple[float, float, Array]] = deque()
+    pending: deque[tuple[float, float, Array, Array | None]] = deque()
 
     def tip_of(m: Measurement) -> Array:
         return m.tip if m.tip is not None else model_tip.tip(m.q.reshape(1, 2))[0]
@@ -450,7 +458,10 @@ def simulate_external(
     def capture(m: Measurement, t_end: float, latency: float) -> None:
         exposure = m.time if m.time is not None else t_end
         y = m.q + noise * rng.standard_normal(2) if noise.any() else m.q
-        pending.append((exposure + latency, exposure, y))
+        tip = m.tip
+        if tip is not None and sensing.tip_noise > 0:
+            tip = tip + sensing.tip_noise * rng.standard_normal(2)
+        pending.append((exposure + latency, exposure, y, tip))
 
     m = as_measurement(plant.reset(), "plant.reset()")
     # The cilium rests before the run, so its pose at t = 0 is known without waiting a
@@ -475,7 +486,7 @@ def simulate_external(
             ready.sort(key=lambda p: p[1])
             fused = None
             try:
-                for _, stamp, y in ready:
+                for _, stamp, y, seen_tip in ready:
                     if stamp <= last_stamp:
                         continue  # a rig's repeated frame: nothing new
                     last_stamp = stamp
@@ -492,6 +503,8 @@ def simulate_external(
                         q_hat, qd_hat = estimator.update(t)
                     else:
                         q_hat, qd_hat = estimator.update(t, tm, y)
+                    if seen_tip is not None and not open_loop:
+                        controller._inner.learn_tip(tm, seen_tip)
                 if estimator is False:
                     q_hat, qd_hat = held_q, held_qd
                 elif fused is None:

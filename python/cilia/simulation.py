@@ -290,6 +290,12 @@ class Controller:
     check_reach : bool
         Refuse (``ValueError``, naming the largest feasible area ratio) a loop whose inverse
         dynamics on the model needs pressures outside the valve limits.
+    tip_learning : float, optional
+        Rate (1/cycles, 0 turns it off) at which measured tips correct the reference's
+        curvature branch (``rust/tip_learning.rs``): the real tip of a continuum cilium sits
+        off the PCC tip of its curvatures while it moves. Default: 0.5 with the curvature
+        reference (the robust law), off otherwise. :func:`cilia.simulate_external` feeds it
+        the tips a plant reports; a rig calls :meth:`learn_tip`.
 
     Attributes
     ----------
@@ -322,6 +328,7 @@ class Controller:
         sensing: Any = None,
         feedthrough: float = 0.3,
         check_reach: bool = True,
+        tip_learning: float | None = None,
     ) -> None:
         from cilia import gains as gain_design
 
@@ -427,12 +434,24 @@ class Controller:
             kappa=kappa,
             singular_threshold=singular_threshold,
             reference=reference,
+            tip_learning=None
+            if tip_learning is None
+            else _check.number(tip_learning, "tip_learning"),
         )
         if check_reach:
             _check_reach(model, self._inner.path)
         # Bound methods of the Rust object: no Python frame per call on the hot path.
         self.step = self._inner.step
         self.step_values = self._inner.step_values
+
+    def learn_tip(self, t: float, tip: ArrayLike) -> None:
+        """Learns from the tip (m) measured at time ``t`` (s): see ``tip_learning``."""
+        self._inner.learn_tip(float(t), np.asarray(tip, dtype=np.float64))
+
+    @property
+    def tip_correction(self) -> dict[str, Any] | None:
+        """The learned branch correction (``cos``/``sin`` coefficients, 1/m), if any."""
+        return self._inner.tip_correction
 
     def reset(
         self, t: float = 0.0, q: ArrayLike | None = None, qd: ArrayLike | None = None

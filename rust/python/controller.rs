@@ -5,6 +5,7 @@ use super::convert::{params_from_dict, params_to_dict, value_error};
 use super::paths::PyTipLoop;
 use crate::control::{ControlOutput, Controller, PressureLaw, TrackingController, TrackingState};
 use crate::reference::{ClikConfig, ReferenceMode};
+use crate::tip_learning::TipLearning;
 use crate::trajectory::TipLoop;
 use nalgebra::Vector2;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
@@ -143,7 +144,7 @@ impl PyController {
     #[new]
     #[pyo3(signature = (model, path, law = "paper", *, kp = None, ki = None, kd = None, loop_gain = 1.5,
                         integral_rate = 15.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02,
-                        reference = None))]
+                        reference = None, tip_learning = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: &Bound<'_, PyDict>,
@@ -158,6 +159,7 @@ impl PyController {
         kappa: f64,
         singular_threshold: f64,
         reference: Option<&str>,
+        tip_learning: Option<f64>,
     ) -> PyResult<Self> {
         let model = params_from_dict(model)?;
         if !(kappa.is_finite() && kappa > 0.0) {
@@ -243,12 +245,34 @@ impl PyController {
         } else {
             path.inner
         };
+        // Tip learning corrects the curvature branch: on by default where the reference lives
+        // on one (the robust law), off for the paper's law.
+        let rate = tip_learning.unwrap_or(if mode == ReferenceMode::Curvature {
+            TipLearning::default().rate
+        } else {
+            0.0
+        });
+        if !(rate.is_finite() && (0.0..=10.0).contains(&rate)) {
+            return Err(value_error(format!(
+                "tip_learning must be a rate in [0, 10] (1/cycles; 0 turns it off), got {rate}"
+            )));
+        }
+        if rate > 0.0 && mode != ReferenceMode::Curvature {
+            return Err(value_error(
+                "tip_learning corrects the curvature branch: it needs reference='curvature'",
+            ));
+        }
+        let learning = (rate > 0.0).then(|| TipLearning {
+            rate,
+            ..TipLearning::default()
+        });
         Ok(Self {
             inner: TrackingController {
                 path: loop_path,
                 clik,
                 model,
                 law,
+                tip_learning: learning,
             },
             state: None,
             last: None,
@@ -353,6 +377,40 @@ impl PyController {
             inner: self.inner.path,
             cilium: self.cilium,
         }
+    }
+
+    /// Learns from a tip measured at time `t` (m): the branch correction of tip learning (no-op
+    /// when it is off, before the first update, or while a valve is saturated).
+    fn learn_tip(&mut self, t: f64, tip: &Bound<'_, PyAny>) -> PyResult<()> {
+        let measured = pair_arg(tip, "tip")?;
+        let inner = self.inner;
+        if let Some(state) = self.state.as_mut() {
+            inner
+                .learn_tip(state, t, &measured)
+                .map_err(|e| value_error(format!("learn_tip at t = {t}: {e}")))?;
+        }
+        Ok(())
+    }
+
+    /// The learned branch correction: `{'cos': [[dq1, dq2], ...], 'sin': [...]}` (1/m), or
+    /// `None` without tip learning or before the first update.
+    #[getter]
+    fn tip_correction<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let (Some(learning), Some(state)) = (self.inner.tip_learning, self.state.as_ref()) else {
+            return Ok(None);
+        };
+        let n = learning.harmonics + 1;
+        let d = PyDict::new(py);
+        let c = &state.correction;
+        d.set_item(
+            "cos",
+            c.cos[..n].iter().map(|v| [v[0], v[1]]).collect::<Vec<_>>(),
+        )?;
+        d.set_item(
+            "sin",
+            c.sin[..n].iter().map(|v| [v[0], v[1]]).collect::<Vec<_>>(),
+        )?;
+        Ok(Some(d))
     }
 
     /// The longest interval between two updates that the reference integrates (s).

@@ -172,3 +172,36 @@ def test_camera_rate_sensing_with_designed_gains_tracks_the_model(params):
         sensing=sensing,
     )
     assert run.metrics.area_ratio == pytest.approx(1.0, abs=0.03)
+
+
+def test_the_loop_learns_a_tip_offset_the_curvatures_cannot_see(params):
+    # A "rig" whose camera sees the model's tip displaced by a fixed 2% of the loop's size
+    # (a kinematic mismatch): the external loop feeds the tips to the controller's tip
+    # learning, and the measured tip error falls by e every two cycles.
+    loop = cilia.TipLoop.design(params, 0.5)
+    size = 2 * math.sqrt(loop.area / math.pi)
+
+    class Offset(cilia.plants.ModelPlant):
+        def _measure(self):
+            m = super()._measure()
+            shift = np.array([0.02 * size, 0.01 * size])
+            return cilia.plants.Measurement(m.q, m.tip + shift, m.time)
+
+    def cycle_errors(rate):
+        ctl = cilia.Controller(params, loop, "robust", tip_learning=rate)
+        run = cilia.simulate_external(
+            Offset(params, x0=[*loop.start_curvature, 0, 0]),
+            ctl,
+            duration=16.0,
+            control_period=1e-3,
+            sensing=cilia.Sensing(rate=100.0),
+            record_period=1e-3,
+        )
+        err = np.linalg.norm(run.tip - run.tip_ref, axis=1) / size
+        return [float(np.sqrt(np.mean(err[(run.time >= 2 * c) & (run.time < 2 * c + 2)] ** 2)))
+                for c in range(8)]  # fmt: skip
+
+    learned, fixed = cycle_errors(0.5), cycle_errors(0.0)
+    assert fixed[-1] == pytest.approx(0.022, abs=0.003)  # without learning it stays
+    assert learned[0] > 0.015
+    assert learned[-1] < 0.1 * learned[0]
