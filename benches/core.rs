@@ -94,6 +94,72 @@ fn per_step(c: &mut Criterion) {
     }
 }
 
+/// What a loop on a real cilium adds per update: the curvature-space reference on the loop's
+/// branch (with tip learning), a tip to learn from at camera rate, and the state estimator.
+fn real_loop(c: &mut Criterion) {
+    use cilia::estimator::Estimator;
+    use cilia::reach::design_loop;
+    use cilia::reference::{ClikConfig, ReferenceMode};
+    use cilia::tip_learning::TipLearning;
+    use cilia::TipPath;
+    let p = CiliumParams::nominal();
+    let path = design_loop(&p, 0.5, 0.1).unwrap();
+    let controller = TrackingController {
+        law: PressureLaw::robust(&p),
+        clik: ClikConfig {
+            mode: ReferenceMode::Curvature,
+            ..ClikConfig::default()
+        },
+        tip_learning: Some(TipLearning::default()),
+        ..TrackingController::paper(path, p)
+    };
+    let q0 = path.curvature(0.0).unwrap().q;
+    let mut memory = controller.start(0.0, &q0, &Vector2::zeros()).unwrap();
+    let mut t = 0.0;
+    c.bench_function(
+        "controller update (robust, curvature reference, tip learning)",
+        |b| {
+            b.iter(|| {
+                t += 1e-4;
+                controller.update(
+                    &mut memory,
+                    black_box(t),
+                    black_box(&q0),
+                    black_box(&Vector2::zeros()),
+                )
+            })
+        },
+    );
+    c.bench_function("tip learning: one measured tip", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            controller.learn_tip(
+                &mut memory,
+                black_box(t),
+                black_box(&Vector2::new(1e-3, 7e-3)),
+            )
+        })
+    });
+    let estimator = Estimator::new(p);
+    let mut est = estimator.start(0.0, &q0, &Vector2::zeros()).unwrap();
+    let mut te = 0.0;
+    c.bench_function("estimator update (prediction only)", |b| {
+        b.iter(|| {
+            te += 1e-3;
+            estimator.update(&mut est, black_box(te), None)
+        })
+    });
+    let mut k = 0usize;
+    c.bench_function("estimator update (a 10-ms-old frame every 10th)", |b| {
+        b.iter(|| {
+            te += 1e-3;
+            k += 1;
+            let m = (k % 10 == 0).then_some((te - 0.01, q0));
+            estimator.update(&mut est, black_box(te), m)
+        })
+    });
+}
+
 fn closed_loop(c: &mut Criterion) {
     let p = CiliumParams::nominal();
     let path = TipLoop::design(p.length, 0.5).unwrap();
@@ -129,5 +195,5 @@ fn closed_loop(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, per_step, closed_loop);
+criterion_group!(benches, per_step, real_loop, closed_loop);
 criterion_main!(benches);

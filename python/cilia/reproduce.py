@@ -66,6 +66,7 @@ class StudySettings:
     valve_time_constants: tuple[float, ...] = (0.01, 0.03)
     seed: int = 0
     name: str = "full"
+    rod: Any = "default"
 
     @classmethod
     def quick(cls) -> StudySettings:
@@ -79,6 +80,21 @@ class StudySettings:
             robustness_cycles=2.0,
             valve_time_constants=(0.02,),
             name="quick",
+            rod="quick",
+        )
+
+    def rod_settings(self):
+        """The rod study's settings (``None`` to leave it out)."""
+        from cilia.rod_study import RodStudySettings
+
+        if self.rod is None or isinstance(self.rod, RodStudySettings):
+            return self.rod
+        if self.rod == "quick":
+            return RodStudySettings.quick()
+        if self.rod == "default":
+            return RodStudySettings()
+        raise ValueError(
+            f"rod must be None, 'default', 'quick' or RodStudySettings, got {self.rod!r}"
         )
 
 
@@ -274,6 +290,7 @@ def reproduce(
         "control the cilium",
         "matched plant (paper's setting)",
         "robustness study",
+        *(["the Cosserat-rod cilium"] if settings.rod_settings() is not None else []),
         "write the report",
     ]
     stages = _Stages(progress, names)
@@ -329,7 +346,12 @@ def reproduce(
                     seed=settings.seed + 1,
                 ),
             )
+            rod_settings = settings.rod_settings()
+            rod = None
+            if rod_settings is not None:
+                rod = stages.run("the Cosserat-rod cilium", lambda: _rod(rod_settings))
             context = dict(
+                rod=rod,
                 settings=settings,
                 prior=prior,
                 truth=truth,
@@ -354,6 +376,17 @@ def reproduce(
     finally:
         stages.close()
     return index
+
+
+def _rod(settings):
+    """The rod study, or the reason it could not run (PyElastica missing)."""
+    from cilia.rod_study import rod_study
+
+    try:
+        import elastica  # noqa: F401
+    except ImportError:
+        return "PyElastica is not installed: pip install 'cilia[rod]' adds this section"
+    return rod_study(settings)
 
 
 def _control(plant: CiliumParams, model: CiliumParams, settings: StudySettings) -> list[ex.Case]:
@@ -568,6 +601,8 @@ def _write(rep: Report, output, summary: dict[str, Any], stages: _Stages, **c) -
     rep.table("conditions", robust.conditions, "Coupled-drag plant and valve lag")
     summary["robustness"] = robust.summary_rows()
 
+    _write_rod(rep, summary, c.get("rod"))
+
     rep.heading("Run")
     rep.table(
         "stages",
@@ -681,3 +716,110 @@ def _open_loop_error(open_case: ex.Case, reference: ex.Case) -> float:
 def results_json(index: Path) -> dict[str, Any]:
     """The numbers of a written report."""
     return json.loads((index.parent / "results.json").read_text("utf-8"))
+
+
+def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
+    """Section 6: the study on the Cosserat-rod cilium (:mod:`cilia.rod_study`)."""
+    from cilia import figures_rod
+
+    if rod is None:
+        return
+    rep.heading("6. A cilium that is not the model: a Cosserat rod")
+    if isinstance(rod, str):
+        rep.note(rod, "warning")
+        return
+    s = rod.settings
+    rep.paragraph(
+        "Everything above runs on the PCC model the controller is designed from. Here the "
+        "plant is a continuum: a two-segment Cosserat rod (PyElastica, "
+        f"{s.elements[0]} + {s.elements[1]} elements) built from the same geometry, with "
+        "resistive-force drag, added mass and a uniform actuation moment per segment; a camera "
+        "reports its centreline-fit curvatures and its real tip. The study identifies a model "
+        "from the rod's open-loop data, fits the beat loop inside that model's reach, and "
+        "closes the loop on the rod with the robust law (gains designed for the sampled loop, "
+        "curvature reference on the loop's branch, tip learning, estimator), with every-ms "
+        f"measurements and with a {s.camera_fps:g}-fps camera one frame late with "
+        f"{100 * s.camera_noise:g}% noise. Inertia is scaled x{s.inertia_scale:g} (the documented "
+        "speed-up; its effect on the closed loop is bounded by the test suite)."
+    )
+    fit = rod.identification
+    rows = []
+    for name, value in fit.ratios.items():
+        rows.append(
+            {"ratio": name, "coupled drag": value, "standard_error": fit.standard_errors[name]}
+        )
+    prior = rod.prior
+    for i in range(2):
+        rows[2 * i]["from geometry"] = prior.stiffness[i] / prior.area[i]
+    rep.table("rod_identification", rows, "Identified on the rod (coupled-drag formulation)")
+    r2 = rod.held_out_r2
+    rep.paragraph(
+        "Held-out cycle, R² per segment: coupled drag "
+        + " / ".join(f"{v:.4f}" for v in r2.get("coupled", []))
+        + (
+            "; the paper's diagonal damping " + " / ".join(f"{v:.4f}" for v in r2["diagonal"])
+            if "diagonal" in r2
+            else ""
+        )
+        + f" (a {s.identification_period:g}-s trapezoid: the rod's coupled drag matters)."
+    )
+    open_area = rod.open_loop.result.metrics.swept_area if rod.open_loop.result else float("nan")
+    ratio = rod.loop.area / abs(open_area) if open_area else float("nan")
+    rep.paragraph(
+        f"The loop that fits the identified model's reach at {max(s.frequencies):g} cycle/s "
+        f"(margin {100 * s.margin:g}% of each valve's range) sweeps {rod.loop.area * 1e6:.2f} mm²; "
+        f"the rod's open-loop trapezoid ({s.open_loop_period:g}-s period) sweeps "
+        f"{open_area * 1e6:.2f} mm² (negative: clockwise, the wrong way), so the desired loop "
+        f"is {ratio:.2f}x its magnitude."
+    )
+    rows = rod.rows()
+    rep.table(
+        "rod_runs", rows, "Runs on the rod: metrics over the last cycle, on the rod's own tip"
+    )
+    rep.figure(
+        "rod_tips",
+        figures_rod.tip_paths(rod),
+        "The rod's own tip: desired loop, closed loop and open loop (last cycle).",
+    )
+    rep.figure(
+        "rod_learning",
+        figures_rod.learning(rod),
+        "Per cycle: swept area and RMS tip error (from cycle 2; the first starts from the "
+        "straight rod).",
+    )
+    rep.figure(
+        "rod_tracking",
+        figures_rod.tracking(rod),
+        "Curvatures and tip error with camera sensing at the fastest frequency.",
+    )
+    verdicts = []
+    for row in rows:
+        if row["run"] != "robust law":
+            continue
+        area, rms = row.get("area_fraction"), row.get("rms_error_fraction_of_size")
+        sat = max(row.get("saturation", [0.0]))
+        if row["error"] or area is None:
+            rep.note(
+                f"{row['frequency']:g} cycle/s, {row['sensing']}: stopped ({row['error']})",
+                "failure",
+            )
+            verdicts.append(False)
+            continue
+        target = 0.90 if row["sensing"] != "every ms" else 0.95
+        good = area >= target and (rms is not None and rms <= 0.05) and sat < 0.1
+        verdicts.append(good)
+        rep.note(
+            f"{row['frequency']:g} cycle/s, {row['sensing']}: {100 * area:.1f}% of the desired "
+            f"area, RMS tip error {100 * (rms or float('nan')):.1f}% of the loop's size, valves "
+            f"saturated {100 * sat:.1f}% of the time",
+            "note" if good else "warning",
+        )
+    summary["rod"] = {
+        "settings": s.name,
+        "held_out_r2": r2,
+        "loop_area_mm2": rod.loop.area * 1e6,
+        "open_loop_area_mm2": open_area * 1e6,
+        "loop_over_open_loop": ratio,
+        "runs": rows,
+        "all_targets_met": bool(verdicts) and all(verdicts),
+    }

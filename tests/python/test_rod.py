@@ -158,3 +158,46 @@ def test_bad_step_input_is_named():
         rod.step((0.0, 0.0), 0.0)
     # Nothing moved.
     assert rod.time == 0.0
+
+
+@pytest.fixture(scope="module")
+def rod_model(rod_open_loop):
+    """The coupled-drag model identified from the rod's first open-loop cycle."""
+    from cilia import identify
+
+    rod, wave, run = rod_open_loop
+    first = run.time < 8.0
+    data = identify.identification_data(
+        run.time[first], run.q[first], wave, derivatives="fold", period=8.0
+    )
+    fit = identify.identify_coupled(data, cilia.CiliumParams.from_geometry(rod.geometry))
+    assert min(fit.r2) > 0.99
+    return fit.params
+
+
+def _closed_loop_on_rod(model, inertia_scale, cycles=3, frequency=1.0):
+    loop = cilia.TipLoop.design(model, frequency)
+    ctl = cilia.Controller(model, loop, "robust")
+    rod = RodCilium(elements=(8, 12), inertia_scale=inertia_scale)
+    run = cilia.simulate_external(
+        rod, ctl, duration=cycles / frequency, control_period=1e-3, record_period=2e-3
+    )
+    size = 2 * math.sqrt(loop.area / math.pi)
+    return (
+        run.metrics.area_ratio,
+        run.metrics.tracking_rms / size,
+        max(run.metrics.saturation_fraction),
+    )
+
+
+def test_the_robust_law_tracks_the_rod_and_the_inertia_speed_up_does_not_change_it(rod_model):
+    # The identified model's loop at 1 cycle/s on the physical rod and on the rod with its
+    # inertia scaled x16 (the documented speed-up): the closed-loop metrics agree to 1% of the
+    # area and 0.5% of the loop's size, and the loop is tracked on the rod's own tip.
+    area1, rms1, sat1 = _closed_loop_on_rod(rod_model, 1.0)
+    area16, rms16, _ = _closed_loop_on_rod(rod_model, 16.0)
+    assert abs(area16 - area1) < 0.01, (area1, area16)
+    assert abs(rms16 - rms1) < 0.005, (rms1, rms16)
+    assert 0.95 <= area1 <= 1.15, area1
+    assert rms1 < 0.05, rms1
+    assert sat1 < 0.1, sat1

@@ -1,0 +1,331 @@
+"""The study on a cilium that is not the model: the Cosserat-rod plant (DESIGN.md §10).
+
+What a lab would do with a real cilium, on :class:`cilia.plants.RodCilium`:
+
+1. drive it open loop with the paper's trapezoid and record what a camera sees (the
+   centreline-fit curvatures at 100 frames/s; not through rendered video, whose renderer draws
+   PCC shapes only);
+2. identify a model from two cycles (the coupled-drag formulation, and the paper's diagonal
+   one for comparison) and check it on a held-out third cycle;
+3. design the beat loop inside the identified model's reach at the fastest frequency, so that
+   one loop serves every frequency (the paper's frequency-independent swept area);
+4. close the loop on the rod with the robust law (gains designed for the sampled loop, the
+   curvature reference on the loop's branch, tip learning, the estimator) at each frequency,
+   with the camera's every-millisecond measurement and with a real camera's (100 frames/s,
+   one frame late, 0.5% noise; 25 frames/s at one frequency), next to the open loop.
+
+Runs are independent and go to worker processes (one per core). The rod uses the documented
+inertia speed-up (:attr:`RodStudySettings.inertia_scale`; ``tests/python/test_rod.py`` bounds
+its effect on the closed-loop metrics).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cilia.geometry import CiliumGeometry
+from cilia.params import CiliumParams
+
+__all__ = ["RodRun", "RodStudy", "RodStudySettings", "rod_study"]
+
+
+@dataclass(frozen=True)
+class RodStudySettings:
+    """What the rod study runs; :meth:`quick` is a smaller one."""
+
+    geometry: CiliumGeometry = field(default_factory=CiliumGeometry)
+    elements: tuple[int, int] = (12, 20)
+    inertia_scale: float = 4.0
+    identification_period: float = 2.0
+    identification_cycles: int = 3
+    open_loop_period: float = 8.0
+    frequencies: tuple[float, ...] = (0.1, 0.5, 1.0)
+    cycles: tuple[int, ...] = (2, 4, 5)
+    camera_fps: float = 100.0
+    camera_noise: float = 0.005
+    slow_camera_fps: float = 25.0
+    slow_camera_frequency: float | None = 0.5
+    margin: float = 0.1
+    workers: int | None = None
+    name: str = "full"
+
+    @classmethod
+    def quick(cls) -> RodStudySettings:
+        """A coarse rod, one frequency: about 20 s on two cores."""
+        return cls(
+            elements=(8, 12),
+            inertia_scale=16.0,
+            identification_cycles=3,
+            open_loop_period=4.0,
+            frequencies=(1.0,),
+            cycles=(4,),
+            slow_camera_frequency=None,
+            name="quick",
+        )
+
+
+@dataclass(frozen=True)
+class RodRun:
+    """One run on the rod: what drove it and what it did."""
+
+    label: str
+    frequency: float
+    sensing: str
+    result: Any = field(repr=False)
+    error: str | None = None
+    cycle_area: tuple[float, ...] = ()
+    cycle_rms: tuple[float, ...] = ()
+    wall: float = 0.0
+
+    def row(self, desired_area: float | None, size: float | None) -> dict[str, Any]:
+        """A table row: metrics over the last cycle (areas relative to the desired loop)."""
+        m = None if self.result is None else self.result.metrics
+        out: dict[str, Any] = {
+            "run": self.label,
+            "frequency": self.frequency,
+            "sensing": self.sensing,
+            "error": self.error,
+            "wall_s": self.wall,
+        }
+        if m is not None:
+            out["swept_area_mm2"] = m.swept_area * 1e6
+            if desired_area:
+                out["area_fraction"] = m.swept_area / desired_area
+            if m.tracking_rms is not None and size:
+                out["rms_error_fraction_of_size"] = m.tracking_rms / size
+            out["saturation"] = [float(s) for s in m.saturation_fraction]
+        if self.cycle_area:
+            out["area_fraction_per_cycle"] = [float(a) for a in self.cycle_area]
+            out["rms_fraction_per_cycle"] = [float(a) for a in self.cycle_rms]
+        return out
+
+
+@dataclass(frozen=True)
+class RodStudy:
+    """Everything the rod section of the report shows."""
+
+    settings: RodStudySettings
+    prior: CiliumParams
+    model: CiliumParams
+    diagonal_model: CiliumParams | None
+    identification: Any = field(repr=False)
+    held_out_r2: dict[str, list[float]] = field(default_factory=dict)
+    loop: Any = field(default=None, repr=False)
+    runs: list[RodRun] = field(default_factory=list)
+    open_loop: RodRun | None = None
+    identification_run: RodRun | None = None
+
+    @property
+    def loop_size(self) -> float:
+        """Diameter of a disc with the desired loop's area (m)."""
+        return 2.0 * math.sqrt(abs(self.loop.area) / math.pi)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per run."""
+        runs = [*([self.open_loop] if self.open_loop else []), *self.runs]
+        return [r.row(self.loop.area, self.loop_size) for r in runs]
+
+
+def _per_cycle(result: Any, period: float, area: float, size: float):
+    areas, rms = [], []
+    cycles = round(result.time[-1] / period)
+    for c in range(cycles):
+        sel = (result.time >= c * period - 1e-9) & (result.time <= (c + 1) * period + 1e-9)
+        x, y = result.tip[sel, 0], result.tip[sel, 1]
+        areas.append(0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) / area)
+        if result.tip_ref is not None:
+            e = np.linalg.norm(result.tip[sel] - result.tip_ref[sel], axis=1)
+            rms.append(float(np.sqrt(np.mean(e**2))) / size)
+    return tuple(areas), tuple(rms)
+
+
+def _run(job: dict[str, Any]) -> RodRun:
+    """One rod run (in a worker process)."""
+    import time
+
+    import cilia
+    from cilia.plants import RodCilium
+
+    s: RodStudySettings = job["settings"]
+    rod = RodCilium(s.geometry, elements=s.elements, inertia_scale=s.inertia_scale)
+    start = time.perf_counter()
+    sensing = job.get("sensing")
+    error = None
+    try:
+        if job["kind"] == "open":
+            wave = cilia.Trapezoid(period=job["period"])
+            result = cilia.simulate_external(
+                rod, wave, duration=job["cycles"] * job["period"], control_period=1e-3,
+                record_period=job.get("record", 2e-3), sensing=sensing,
+            )  # fmt: skip
+        else:
+            # Loops are rebuilt here from their design (the Rust object does not pickle).
+            model = job["model"]
+            design_frequency, margin, f = job["loop"]
+            loop = cilia.TipLoop.design(model, design_frequency, margin=margin).with_frequency(f)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ctl = cilia.Controller(model, loop, "robust", sensing=sensing)
+            result = cilia.simulate_external(
+                rod, ctl, duration=job["cycles"] / loop.frequency, control_period=1e-3,
+                sensing=sensing, record_period=2e-3,
+            )  # fmt: skip
+    except cilia.SimulationError as e:
+        result, error = getattr(e, "partial", None), str(e)
+    wall = time.perf_counter() - start
+    areas: tuple[float, ...] = ()
+    rms: tuple[float, ...] = ()
+    if job["kind"] == "closed" and result is not None and result.time.size > 2:
+        size = 2.0 * math.sqrt(abs(loop.area) / math.pi)
+        areas, rms = _per_cycle(result, loop.period, loop.area, size)
+    label = job["label"]
+    return RodRun(label, job["frequency"], job["sensing_name"], result, error, areas, rms, wall)
+
+
+def _map(jobs: list[dict[str, Any]], workers: int | None, progress) -> list[RodRun]:
+    n = workers or min(len(jobs), os.cpu_count() or 1)
+    if n <= 1:
+        out = []
+        for j in jobs:
+            out.append(_run(j))
+            if progress:
+                progress()
+        return out
+    with ProcessPoolExecutor(max_workers=n) as pool:
+        futures = [pool.submit(_run, j) for j in jobs]
+        out = []
+        for f in futures:
+            out.append(f.result())
+            if progress:
+                progress()
+        return out
+
+
+def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> RodStudy:
+    """Runs the rod study (module notes); ``progress()`` is called after each run."""
+    import cilia
+    from cilia import identify
+
+    s = settings or RodStudySettings()
+    if len(s.frequencies) != len(s.cycles):
+        raise ValueError("settings.cycles must give one number of cycles per frequency")
+    prior = CiliumParams.from_geometry(s.geometry, name="prior from geometry")
+    # 1. open loop: the identification drive and the paper's open loop.
+    ident_job = {
+        "kind": "open", "settings": s, "period": s.identification_period,
+        "cycles": s.identification_cycles, "record": 1e-2, "label": "identification drive",
+        "frequency": 1.0 / s.identification_period, "sensing_name": "100 fps",
+    }  # fmt: skip
+    open_job = {
+        "kind": "open", "settings": s, "period": s.open_loop_period, "cycles": 1,
+        "label": "open loop (paper's trapezoid)", "frequency": 1.0 / s.open_loop_period,
+        "sensing_name": "every ms",
+    }  # fmt: skip
+    ident_run, open_run = _map([ident_job, open_job], s.workers, progress)
+    if ident_run.error:
+        raise RuntimeError(f"the rod's identification drive failed: {ident_run.error}")
+    # 2. identification on all cycles but the last, checked on the last.
+    period = s.identification_period
+    r = ident_run.result
+    train = r.time < (s.identification_cycles - 1) * period - 1e-9
+    wave = cilia.Trapezoid(period=period)
+    data = identify.identification_data(
+        r.time[train], r.q[train], wave, derivatives="fold", period=period
+    )
+    fit = identify.identify_coupled(data, prior, name="identified on the rod (coupled drag)")
+    model = fit.params
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            diagonal = identify.identify(
+                data, prior, formulation="ratio", name="identified on the rod (diagonal)"
+            ).params
+        except ValueError:
+            diagonal = None
+    held = r.time >= (s.identification_cycles - 1) * period - 1e-9
+    r2: dict[str, list[float]] = {}
+    for name, m in (("coupled", model), ("diagonal", diagonal)):
+        if m is None:
+            continue
+        c = cilia.Cilium(m)
+        step = min(c.stable_step(q)["recommended"] for q in ((0.0, 0.0), (500.0, 300.0)))
+        dt = 1e-2 / math.ceil(1e-2 / step)
+        sim = cilia.simulate(
+            m, duration=float(r.time[-1]), pressure=wave, record_period=1e-2, dt=dt
+        )
+        scores = []
+        for i in range(2):
+            y = r.q[held, i]
+            e = y - np.interp(r.time[held], sim.time, sim.q[:, i])
+            scores.append(float(1.0 - np.mean(e**2) / np.var(y)))
+        r2[name] = scores
+    # 3. the loop, inside the model's reach at the fastest frequency.
+    fastest = max(s.frequencies)
+    loop = cilia.TipLoop.design(model, fastest, margin=s.margin)
+    # 4. closed loops.
+    camera = cilia.Sensing.camera(s.camera_fps, noise=s.camera_noise, params=model)
+    jobs = []
+    for f, cycles in zip(s.frequencies, s.cycles, strict=True):
+        for name, sensing in (("every ms", None), (f"{s.camera_fps:g} fps", camera)):
+            jobs.append(
+                {
+                    "kind": "closed",
+                    "settings": s,
+                    "model": model,
+                    "loop": (fastest, s.margin, f),
+                    "cycles": cycles,
+                    "sensing": sensing,
+                    "label": "robust law",
+                    "frequency": f,
+                    "sensing_name": name,
+                }
+            )
+    if s.slow_camera_frequency is not None:
+        slow = cilia.Sensing.camera(s.slow_camera_fps, noise=s.camera_noise, params=model)
+        f = s.slow_camera_frequency
+        jobs.append(
+            {
+                "kind": "closed",
+                "settings": s,
+                "model": model,
+                "loop": (fastest, s.margin, f),
+                "cycles": s.cycles[list(s.frequencies).index(f)] if f in s.frequencies else 4,
+                "sensing": slow,
+                "label": "robust law",
+                "frequency": f,
+                "sensing_name": f"{s.slow_camera_fps:g} fps",
+            }
+        )
+    for f in s.frequencies:
+        if abs(1.0 / f - s.open_loop_period) > 1e-9:
+            jobs.append(
+                {
+                    "kind": "open",
+                    "settings": s,
+                    "period": 1.0 / f,
+                    "cycles": 2,
+                    "label": "open loop",
+                    "frequency": f,
+                    "sensing_name": "every ms",
+                }
+            )
+    runs = _map(jobs, s.workers, progress)
+    return RodStudy(
+        settings=s,
+        prior=prior,
+        model=model,
+        diagonal_model=diagonal,
+        identification=fit,
+        held_out_r2=r2,
+        loop=loop,
+        runs=runs,
+        open_loop=open_run,
+        identification_run=ident_run,
+    )
