@@ -11,8 +11,17 @@
 //! [`PressureLaw::FeedforwardPid`] is the robust variant: the model's inverse dynamics along the
 //! *reference* (which has no such failure mode) plus per-segment PID feedback in pressure units,
 //! with conditional integration as anti-windup.
+//!
+//! Either law can adapt its model in the loop ([`TrackingController::adaptation`]): multipliers
+//! on the model's elastic and damping terms, learnt by recursive least squares from the
+//! applied pressure and the measured state ([`crate::adaptation`]), scale `K` and `D(q)` wherever
+//! the law uses them (the robust law's feed-forward along the reference, the paper's
+//! cancellation at the measured state).
 
-use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix};
+use crate::adaptation::{
+    AdaptationConfig, AdaptationError, AdaptationState, Multipliers, RegressionSample,
+};
+use crate::dynamics::{coriolis_from, mass_matrix};
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
 use crate::reference::{
@@ -33,6 +42,8 @@ pub struct ControlOutput {
     pub saturated: [bool; 2],
     /// The reference at this update (`None` for open-loop inputs).
     pub reference: Option<ReferenceSample>,
+    /// The model multipliers the law used, for adaptive controllers (`None` otherwise).
+    pub adaptation: Option<Multipliers>,
 }
 
 impl ControlOutput {
@@ -44,6 +55,7 @@ impl ControlOutput {
             unsaturated: pressure,
             saturated: [false; 2],
             reference: None,
+            adaptation: None,
         }
     }
 }
@@ -58,6 +70,8 @@ pub enum ControlError {
     Reference(ReferenceError),
     /// The pressure law produced a non-finite pressure.
     NonFinitePressure,
+    /// The adaptation's settings are invalid (reported when the controller starts).
+    Adaptation(AdaptationError),
 }
 
 impl fmt::Display for ControlError {
@@ -66,6 +80,7 @@ impl fmt::Display for ControlError {
             Self::NonFiniteMeasurement => write!(f, "non-finite measurement"),
             Self::Reference(e) => write!(f, "reference generator: {e}"),
             Self::NonFinitePressure => write!(f, "pressure law produced a non-finite pressure"),
+            Self::Adaptation(e) => write!(f, "{e}"),
         }
     }
 }
@@ -214,6 +229,8 @@ pub struct TrackingController<P: TipPath> {
     pub model: CiliumParams,
     /// Pressure law.
     pub law: PressureLaw,
+    /// Online adaptation of the model's `k_i/a_i` and `d_i/a_i` (`None`: the model as given).
+    pub adaptation: Option<AdaptationConfig>,
 }
 
 /// Memory of a [`TrackingController`].
@@ -227,6 +244,8 @@ pub struct TrackingState {
     /// valve was within its limits (for anti-windup). The last update's time is the
     /// reference's, `reference.t`.
     pub saturation_sign: [f64; 2],
+    /// The adaptation's memory (`None` when the controller does not adapt).
+    pub adaptation: Option<AdaptationState>,
 }
 
 impl<P: TipPath> TrackingController<P> {
@@ -237,14 +256,47 @@ impl<P: TipPath> TrackingController<P> {
             clik: ClikConfig::default(),
             model,
             law: PressureLaw::paper(),
+            adaptation: None,
         }
     }
 
-    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`.
+    /// Hook of `start`: a fresh adaptation memory, or the settings' error.
+    fn start_adaptation(&self) -> Result<Option<AdaptationState>, ControlError> {
+        self.adaptation
+            .map(|cfg| cfg.start())
+            .transpose()
+            .map_err(ControlError::Adaptation)
+    }
+
+    /// Hook of `update`: the adaptation memory after learning from the interval of `dt` that
+    /// ends now, pairing the command held over it with the state measured at its end. A
+    /// segment whose valve was saturated over the interval is not updated.
+    #[inline]
+    fn adapt(
+        &self,
+        state: &TrackingState,
+        dt: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Option<AdaptationState> {
+        let (Some(cfg), Some(mut memory)) = (&self.adaptation, state.adaptation) else {
+            return state.adaptation;
+        };
+        if let Some(pressure) = memory.command.filter(|_| dt > 0.0) {
+            let sample = RegressionSample::new(&self.model, q, qd, &pressure);
+            let frozen = state.saturation_sign.map(|s| s != 0.0);
+            cfg.update(&mut memory, &sample, dt, frozen);
+        }
+        Some(memory)
+    }
+
+    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`, with the model's
+    /// elastic and damping terms scaled by `scale`.
     #[inline]
     fn law_pressure(
         &self,
         state: &TrackingState,
+        scale: &Multipliers,
         dt: f64,
         r: &ReferenceSample,
         q: &Vector2<f64>,
@@ -257,8 +309,7 @@ impl<P: TipPath> TrackingController<P> {
                 let mass = mass_matrix(m, q);
                 let v = r.qdd + (r.qd - qd) * kd + e * kp;
                 let tau = coriolis_from(&mass, qd) * qd
-                    + elastic_force(m, q)
-                    + damping_matrix(m, q) * qd
+                    + scale.elastic_and_damping(m, q, qd)
                     + mass.gravity
                     + mass.m * v;
                 (divide_by_area(m, &tau), state.integral)
@@ -267,8 +318,7 @@ impl<P: TipPath> TrackingController<P> {
                 let mass = mass_matrix(m, &r.q);
                 let tau = mass.m * r.qdd
                     + coriolis_from(&mass, &r.qd) * r.qd
-                    + elastic_force(m, &r.q)
-                    + damping_matrix(m, &r.q) * r.qd
+                    + scale.elastic_and_damping(m, &r.q, &r.qd)
                     + mass.gravity;
                 let mut integral = state.integral;
                 for i in 0..2 {
@@ -323,6 +373,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             reference,
             integral: Vector2::zeros(),
             saturation_sign: [0.0; 2],
+            adaptation: self.start_adaptation()?,
         })
     }
 
@@ -346,7 +397,9 @@ impl<P: TipPath> Controller for TrackingController<P> {
             t,
         )?;
         let dt = t - state.reference.t;
-        let (unsaturated, integral) = self.law_pressure(state, dt, &r, q, qd);
+        let adaptation = self.adapt(state, dt, q, qd);
+        let scale = adaptation.map_or(Multipliers::NOMINAL, |a| a.multipliers());
+        let (unsaturated, integral) = self.law_pressure(state, &scale, dt, &r, q, qd);
         if !finite2(&unsaturated) {
             return Err(ControlError::NonFinitePressure);
         }
@@ -354,6 +407,10 @@ impl<P: TipPath> Controller for TrackingController<P> {
         // Commit the new memory only once everything succeeded.
         state.reference = reference;
         state.integral = integral;
+        state.adaptation = adaptation.map(|a| AdaptationState {
+            command: Some(pressure),
+            ..a
+        });
         for i in 0..2 {
             state.saturation_sign[i] = if unsaturated[i] > pressure[i] {
                 1.0
@@ -368,6 +425,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             unsaturated,
             saturated,
             reference: Some(r),
+            adaptation: adaptation.map(|_| scale),
         })
     }
 }

@@ -44,6 +44,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod adaptation;
 pub mod control;
 pub mod drag;
 pub mod dynamics;
@@ -66,6 +67,7 @@ pub mod trajectory;
 #[cfg(feature = "python")]
 mod python;
 
+pub use adaptation::{AdaptationConfig, AdaptationError, Multipliers};
 pub use control::{
     ControlError, ControlOutput, Controller, PressureLaw, TrackingController, TrackingState,
 };

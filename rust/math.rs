@@ -55,3 +55,16 @@ pub fn hypot(x: f64, y: f64) -> f64 {
         libm::hypot(x, y)
     }
 }
+
+/// `e^x`.
+#[inline]
+pub fn exp(x: f64) -> f64 {
+    #[cfg(feature = "std")]
+    {
+        x.exp()
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::exp(x)
+    }
+}

@@ -224,6 +224,8 @@ class _Record:
         "tip_ref",
         "q_measured",
         "q_estimate",
+        "stiffness_scale",
+        "damping_scale",
     )
 
     def __init__(self, rows: int) -> None:
@@ -232,6 +234,7 @@ class _Record:
         self.condition = np.full(rows, np.nan)
         self.saturated = np.zeros((rows, 2), dtype=bool)
         self.arrays = {name: np.full((rows, 2), np.nan) for name in self.PAIRS}
+        self.adaptive = False
 
     def add(self, t: float, values: dict[str, Any], last: dict[str, Any] | None) -> None:
         i = self.rows
@@ -248,6 +251,10 @@ class _Record:
                 for key in ("q_ref", "qd_ref", "qdd_ref", "tip_ref"):
                     self.arrays[key][i] = last[key]
                 self.condition[i] = last["condition"]
+            if "stiffness_scale" in last:
+                self.adaptive = True
+                for key in ("stiffness_scale", "damping_scale"):
+                    self.arrays[key][i] = last[key]
         self.rows += 1
 
     def result(self, period: float | None, desired_area: float | None):
@@ -286,6 +293,8 @@ class _Record:
             period=float(period or 0.0),
             q_measured=a["q_measured"],
             q_estimate=a["q_estimate"],
+            stiffness_scale=a["stiffness_scale"] if self.adaptive else None,
+            damping_scale=a["damping_scale"] if self.adaptive else None,
         )
 
 

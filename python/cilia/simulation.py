@@ -19,7 +19,7 @@ import dataclasses
 import io
 import math
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -226,12 +226,37 @@ class Controller:
         ``kd = kp·derivative_time`` unless ``kp``/``ki``/``kd`` are given.
     kappa : float
         CLIK convergence rate (1/s); the paper uses 10.
+    adapt : bool or dict, optional
+        Online adaptation of the model's ``k_i/a_i`` and ``d_i/a_i`` (the paper's stated
+        future work): ``True`` for the defaults, or a dict overriding some of them:
+
+        ``forgetting_time`` (s, default 1.0)
+            Data this old weigh ``1/e`` (exponential forgetting, independent of the rate).
+        ``initial_covariance`` (default 1.0)
+            Initial covariance of each multiplier.
+        ``max_covariance`` (default 100.0)
+            Bound on each segment's covariance trace (no wind-up without excitation).
+        ``bounds`` (default ``(0.3, 3.0)``)
+            Range of the multipliers.
+        ``min_excitation`` (default 0.02)
+            No update while the regressor is below this fraction of the valve's pressure span.
+
+        Two multipliers per segment scale the model's elastic and damping pressures
+        ``A⁻¹K q`` and ``A⁻¹D(q) q'`` wherever the law uses them; recursive least squares
+        learns them from the pressure held over each control interval and the state measured
+        at its end (``cilia.adaptation`` in the Rust core documents the regression). A
+        segment's valve at its limit freezes its update. The multipliers are in
+        :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`, in the result's
+        ``stiffness_scale`` and ``damping_scale``. With the paper's law they scale its
+        cancellation terms, which does not rescue that law on a mismatched plant: it saturates
+        before the multipliers have learnt, and saturated intervals are not used.
 
     Notes
     -----
     ``step(t, q, qd)`` performs one update and returns the saturated pressures (Pa) as a
     ``(2,)`` array; ``step_values(t, q1, q2, qd1, qd2)`` returns a tuple with less overhead.
-    The first call after construction or :meth:`reset` starts the reference at ``q``.
+    The first call after construction or :meth:`reset` starts the reference at ``q`` (and the
+    adaptation at multipliers 1).
     """
 
     def __init__(
@@ -248,6 +273,7 @@ class Controller:
         derivative_time: float = 0.0,
         kappa: float = 10.0,
         singular_threshold: float = 0.02,
+        adapt: bool | Mapping[str, Any] = False,
     ) -> None:
         if not isinstance(model, CiliumParams):
             raise ValueError("model must be a cilia.CiliumParams")
@@ -274,6 +300,10 @@ class Controller:
         derivative_time = _check.number(derivative_time, "derivative_time")
         kappa = _check.number(kappa, "kappa")
         singular_threshold = _check.number(singular_threshold, "singular_threshold")
+        if isinstance(adapt, Mapping):
+            adapt = dict(adapt)
+        elif not isinstance(adapt, bool):
+            raise ValueError(f"adapt must be True, False or a dict of settings, got {adapt!r}")
         self.params = model
         self._inner = _cilia.Controller(
             model.to_dict(),
@@ -287,6 +317,7 @@ class Controller:
             derivative_time=derivative_time,
             kappa=kappa,
             singular_threshold=singular_threshold,
+            adapt=adapt,
         )
         # Bound methods of the Rust object: no Python frame per call on the hot path.
         self.step = self._inner.step
@@ -317,6 +348,19 @@ class Controller:
     def last(self) -> dict[str, Any] | None:
         """Details of the last update (reference, unsaturated pressure, condition number...)."""
         return self._inner.last
+
+    @property
+    def adaptation(self) -> dict[str, Any] | None:
+        """The adaptation's state, or ``None`` without adaptation.
+
+        A dict with ``stiffness`` and ``damping`` (the multipliers per segment, dimensionless),
+        ``covariance`` (per segment, 2×2), the counts per segment of ``updates`` made and of
+        updates skipped as ``frozen`` (valve saturated), ``not_excited`` and ``rejected``
+        (non-finite sample), and the ``settings``. It follows this controller's own updates
+        (:meth:`step`, :func:`cilia.simulate_external`); :func:`simulate` runs a copy and
+        records the multipliers in the result instead.
+        """
+        return self._inner.adaptation
 
     def __repr__(self) -> str:
         return repr(self._inner)
@@ -382,6 +426,8 @@ _ARRAYS = (
     "condition",
     "q_measured",
     "q_estimate",
+    "stiffness_scale",
+    "damping_scale",
 )
 
 
@@ -411,6 +457,9 @@ class SimulationResult:
     q_measured, q_estimate : (T, 2) arrays or None
         External loops (:func:`cilia.simulate_external`): the measurement the controller
         received at each update (NaN where none arrived) and the state estimate it used.
+    stiffness_scale, damping_scale : (T, 2) arrays or None
+        Adaptive controllers: the multipliers on the model's elastic and damping terms that
+        the command in force used (dimensionless).
     metrics : Metrics
         Measures over the last full ``period``.
     period : float
@@ -434,6 +483,8 @@ class SimulationResult:
     period: float
     q_measured: Array | None = None
     q_estimate: Array | None = None
+    stiffness_scale: Array | None = None
+    damping_scale: Array | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimulationResult:
@@ -465,6 +516,47 @@ class SimulationResult:
             tolerance=tolerance,
         )
         return Metrics.from_dict(d)
+
+    def cycle_metrics(self, period: float | None = None) -> list[Metrics]:
+        """Metrics over each whole cycle of the record, from its first sample on.
+
+        Parameters
+        ----------
+        period : float, optional
+            Cycle length (s); default the run's :attr:`period`.
+
+        Returns
+        -------
+        list of Metrics
+            One per whole cycle ``[t0 + nT, t0 + (n + 1)T]``, in order. Each is computed on
+            that cycle's samples alone (its ``saturation_fraction`` too, and its
+            ``convergence_time`` from the cycle's start), so that e.g.
+            ``[m.area_ratio for m in result.cycle_metrics()]`` shows how fast a loop
+            converges.
+        """
+        period = _check.positive(self.period if period is None else period, "period")
+        t = np.asarray(self.time)
+        if t.size < 2:
+            return []
+        area = self.metrics.desired_area if self.metrics else None
+        tol = 1e-9 * period
+        count = int(math.floor((t[-1] - t[0]) / period + 1e-9))
+        out = []
+        for n in range(count):
+            lo = int(np.searchsorted(t, t[0] + n * period - tol))
+            hi = int(np.searchsorted(t, t[0] + (n + 1) * period + tol, side="right"))
+            w = slice(lo, hi)
+            d = _cilia.metrics(
+                np.ascontiguousarray(t[w]),
+                np.ascontiguousarray(self.tip[w]),
+                np.ascontiguousarray(self.pressure[w]),
+                np.ascontiguousarray(self.saturated[w]),
+                period,
+                tip_ref=None if self.tip_ref is None else np.ascontiguousarray(self.tip_ref[w]),
+                desired_area=area,
+            )
+            out.append(Metrics.from_dict(d))
+        return out
 
     def arrays(self) -> dict[str, Array]:
         """The recorded arrays by name (closed-loop arrays only when present)."""

@@ -3,6 +3,7 @@
 
 use super::convert::{params_from_dict, params_to_dict, value_error};
 use super::paths::PyTipLoop;
+use crate::adaptation::{AdaptationConfig, AdaptationState};
 use crate::control::{ControlOutput, Controller, PressureLaw, TrackingController, TrackingState};
 use crate::reference::ClikConfig;
 use crate::trajectory::TipLoop;
@@ -55,6 +56,94 @@ fn check_gain(v: f64, name: &str) -> PyResult<f64> {
     }
 }
 
+/// The keys of the `adapt` dict, as in [`AdaptationConfig`].
+const ADAPT_KEYS: [&str; 5] = [
+    "forgetting_time",
+    "initial_covariance",
+    "max_covariance",
+    "bounds",
+    "min_excitation",
+];
+
+/// `adapt`: `None`/`False` (off), `True` (defaults) or a dict overriding some defaults.
+fn adaptation_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<AdaptationConfig>> {
+    let Some(o) = obj.filter(|o| !o.is_none()) else {
+        return Ok(None);
+    };
+    let mut cfg = AdaptationConfig::default();
+    if let Ok(on) = o.cast::<pyo3::types::PyBool>() {
+        return Ok(on.is_true().then_some(cfg));
+    }
+    let d = o.cast::<PyDict>().map_err(|_| {
+        value_error(format!(
+            "adapt must be True, False or a dict with some of {}, got {o}",
+            ADAPT_KEYS.join(", ")
+        ))
+    })?;
+    for (key, value) in d.iter() {
+        let k: String = key
+            .extract()
+            .map_err(|_| value_error("adapt keys must be strings"))?;
+        let number = || {
+            value.extract::<f64>().map_err(|_| {
+                value_error(format!("adapt['{k}'] must be a number, got {value}"))
+            })
+        };
+        match k.as_str() {
+            "forgetting_time" => cfg.forgetting_time = number()?,
+            "initial_covariance" => cfg.initial_covariance = number()?,
+            "max_covariance" => cfg.max_covariance = number()?,
+            "min_excitation" => cfg.min_excitation = number()?,
+            "bounds" => {
+                cfg.bounds = value.extract::<[f64; 2]>().map_err(|_| {
+                    value_error(format!(
+                        "adapt['bounds'] must be two numbers (min, max), got {value}"
+                    ))
+                })?
+            }
+            other => {
+                return Err(value_error(format!(
+                    "unknown adapt setting '{other}' (known: {})",
+                    ADAPT_KEYS.join(", ")
+                )))
+            }
+        }
+    }
+    cfg.validate().map_err(|e| value_error(e.to_string()))?;
+    Ok(Some(cfg))
+}
+
+fn adaptation_to_dict<'py>(
+    py: Python<'py>,
+    cfg: &AdaptationConfig,
+    s: &AdaptationState,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let m = s.multipliers();
+    d.set_item("stiffness", m.stiffness)?;
+    d.set_item("damping", m.damping)?;
+    let cov: Vec<[[f64; 2]; 2]> = s
+        .covariance
+        .iter()
+        .map(|c| [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]])
+        .collect();
+    d.set_item("covariance", cov)?;
+    for (k, name) in ["updates", "frozen", "not_excited", "rejected"]
+        .iter()
+        .enumerate()
+    {
+        d.set_item(*name, [s.counts[0][k], s.counts[1][k]])?;
+    }
+    let settings = PyDict::new(py);
+    settings.set_item("forgetting_time", cfg.forgetting_time)?;
+    settings.set_item("initial_covariance", cfg.initial_covariance)?;
+    settings.set_item("max_covariance", cfg.max_covariance)?;
+    settings.set_item("bounds", cfg.bounds)?;
+    settings.set_item("min_excitation", cfg.min_excitation)?;
+    d.set_item("settings", settings)?;
+    Ok(d)
+}
+
 /// The paper's two-stage controller (or its robust variant) with its memory.
 #[pyclass(module = "cilia._cilia", name = "Controller")]
 pub struct PyController {
@@ -99,7 +188,8 @@ impl PyController {
 impl PyController {
     #[new]
     #[pyo3(signature = (model, path, law = "paper", *, kp = None, ki = None, kd = None, loop_gain = 10.0,
-                        integral_rate = 20.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02))]
+                        integral_rate = 20.0, derivative_time = 0.0, kappa = 10.0, singular_threshold = 0.02,
+                        adapt = None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: &Bound<'_, PyDict>,
@@ -113,8 +203,10 @@ impl PyController {
         derivative_time: f64,
         kappa: f64,
         singular_threshold: f64,
+        adapt: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let model = params_from_dict(model)?;
+        let adaptation = adaptation_arg(adapt)?;
         if !(kappa.is_finite() && kappa > 0.0) {
             return Err(value_error(format!(
                 "kappa must be finite and > 0 (1/s), got {kappa}"
@@ -183,6 +275,7 @@ impl PyController {
                 clik,
                 model,
                 law,
+                adaptation,
             },
             state: None,
             last: None,
@@ -254,7 +347,8 @@ impl PyController {
     }
 
     /// The last update's details as a dict (`pressure`, `unsaturated`, `saturated`, `q_ref`,
-    /// `qd_ref`, `qdd_ref`, `tip_ref`, `condition`, `damping`), or `None` before the first.
+    /// `qd_ref`, `qdd_ref`, `tip_ref`, `condition`, `damping`, and with adaptation
+    /// `stiffness_scale`, `damping_scale`), or `None` before the first.
     #[getter]
     fn last<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let Some(o) = self.last else { return Ok(None) };
@@ -270,7 +364,25 @@ impl PyController {
             d.set_item("condition", r.condition)?;
             d.set_item("damping", r.damping)?;
         }
+        if let Some(m) = o.adaptation {
+            d.set_item("stiffness_scale", m.stiffness)?;
+            d.set_item("damping_scale", m.damping)?;
+        }
         Ok(Some(d))
+    }
+
+    /// The adaptation's multipliers, covariances, update counts and settings (dict), or `None`
+    /// for a controller that does not adapt. Before the first update: the initial values.
+    #[getter]
+    fn adaptation<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(cfg) = self.inner.adaptation else {
+            return Ok(None);
+        };
+        let state = match self.state.and_then(|s| s.adaptation) {
+            Some(s) => s,
+            None => cfg.start().map_err(|e| value_error(e.to_string()))?,
+        };
+        adaptation_to_dict(py, &cfg, &state).map(Some)
     }
 
     /// The controller's model parameters (dict).
@@ -320,9 +432,14 @@ impl PyController {
 
     fn __repr__(&self) -> String {
         format!(
-            "Controller(law='{}', kappa={}, path={})",
+            "Controller(law='{}', kappa={}, adapt={}, path={})",
             self.law_name,
             self.inner.clik.kappa,
+            if self.inner.adaptation.is_some() {
+                "True"
+            } else {
+                "False"
+            },
             PyTipLoop {
                 inner: self.inner.path
             }

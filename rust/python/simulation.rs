@@ -85,6 +85,11 @@ impl Source {
             Self::Tracking(c) => (Some(c.path.period()), Some(c.path.area())),
         }
     }
+
+    /// Whether the source adapts its model (its record then has the multipliers).
+    fn adaptive(&self) -> bool {
+        matches!(self, Self::Tracking(c) if c.adaptation.is_some())
+    }
 }
 
 fn number<'py>(d: &Bound<'py, PyDict>, key: &str, what: &str) -> PyResult<f64> {
@@ -234,7 +239,8 @@ fn reference_vectors<'py>(
     .into_pyarray(py)
 }
 
-/// A record as a dict of arrays (reference arrays only for closed-loop runs).
+/// A record as a dict of arrays (reference arrays only for closed-loop runs, the model
+/// multipliers only for adaptive controllers).
 fn record_to_dict<'py>(
     py: Python<'py>,
     s: &[Sample],
@@ -283,6 +289,16 @@ fn record_to_dict<'py>(
             )
             .into_pyarray(py),
         )?;
+    }
+    if s.first().is_some_and(|x| x.command.adaptation.is_some()) {
+        let scale = |f: fn(&crate::adaptation::Multipliers) -> [f64; 2]| {
+            Array2::from_shape_fn((s.len(), 2), |(i, j)| {
+                s[i].command.adaptation.map_or(f64::NAN, |m| f(&m)[j])
+            })
+            .into_pyarray(py)
+        };
+        d.set_item("stiffness_scale", scale(|m| m.stiffness))?;
+        d.set_item("damping_scale", scale(|m| m.damping))?;
     }
     Ok(d)
 }
@@ -382,11 +398,13 @@ fn simulation_error(
 }
 
 /// Bytes per recorded sample in NumPy arrays (what `record_to_dict` makes of a [`Sample`]).
-fn array_bytes_per_sample(closed_loop: bool) -> usize {
+fn array_bytes_per_sample(closed_loop: bool, adaptive: bool) -> usize {
     // time, q, qd, pressure, command, unsaturated, tip (f64) + saturated (bool)
     let open = 8 + 6 * 16 + 2;
     // q_ref, qd_ref, qdd_ref, tip_ref, tip_of_q_ref, condition, damping
-    open + if closed_loop { 5 * 16 + 2 * 8 } else { 0 }
+    let closed = if closed_loop { 5 * 16 + 2 * 8 } else { 0 };
+    // stiffness_scale, damping_scale
+    open + closed + if adaptive { 2 * 16 } else { 0 }
 }
 
 /// Refuses a run whose records would not fit in `budget` bytes, before it starts: `runs`
@@ -396,10 +414,12 @@ fn check_memory(
     runs: usize,
     copies: usize,
     closed_loop: bool,
+    adaptive: bool,
     budget: usize,
     record_period: f64,
 ) -> PyResult<()> {
-    let per = core::mem::size_of::<Sample>() + copies * array_bytes_per_sample(closed_loop);
+    let per =
+        core::mem::size_of::<Sample>() + copies * array_bytes_per_sample(closed_loop, adaptive);
     let bytes = samples as f64 * runs as f64 * per as f64;
     if bytes <= budget as f64 {
         return Ok(());
@@ -579,6 +599,7 @@ pub fn simulate<'py>(
         1,
         1,
         closed,
+        source.adaptive(),
         memory_budget,
         dt * record_every as f64,
     )?;
@@ -682,6 +703,7 @@ pub fn simulate_batch<'py>(
         plants.len(),
         2,
         closed,
+        sources.iter().any(Source::adaptive),
         memory_budget,
         dt * record_every as f64,
     )?;
