@@ -23,11 +23,25 @@
 //! span `P_max,i − P_min,i`, so that regressors and multipliers are both of order one and the
 //! settings below are cilium-independent.
 //!
+//! By default both sides of the regression pass through the same low-pass filter
+//! `F = 1/(τs + 1)` (`filter_time`), which leaves the linear relation intact (`θ` is constant),
+//! and the damping regressor is `D(F[q]) · F[q̇]` with `F[q̇] = (q − F[q])/τ` computed from `q`
+//! alone. On a rig `q̇` is never measured (DESIGN.md §10): regressing on an estimated rate,
+//! whose errors enter the regressor, biases least squares towards zero ("errors in variables").
+//! Measured on the built-in model, stiffness ×1.3, robust law at 1 kHz through the external loop
+//! and its default estimator: the damping multipliers end at 0.97/0.94 (true 1) on the raw
+//! samples and 1.008/1.001 filtered; with 0.5% sensor noise, 0.87/0.99 raw and 0.98/0.98
+//! filtered. With the true state the filter costs a little: 1.008/1.003 against 0.997/0.995
+//! (`D(F[q]) F[q̇]` is not exactly `F[D(q) q̇]`). At camera rates the estimate between frames
+//! is the estimator's model prediction, so the regression partly learns the estimator's own
+//! model back; the filter does not cure that (100 fps: damping 0.88/0.52).
+//!
 //! Safeguards, each a setting of [`AdaptationConfig`]:
 //! - forgetting with a time constant (`λ = exp(−Δt/T)` per update), so the memory is the same
 //!   at any control rate;
-//! - the covariance's trace is bounded (without excitation in some direction forgetting makes
-//!   it grow as `λ⁻ⁿ`, "wind-up"), and it is reset if rounding makes it indefinite;
+//! - the covariance's eigenvalues are capped (without excitation in some direction forgetting
+//!   makes the covariance grow as `λ⁻ⁿ` there, "wind-up"), and it is reset if rounding makes it
+//!   indefinite;
 //! - multipliers are projected onto `[min, max]` after every update;
 //! - no update when the regressor is small (nothing to learn from near the straight rest pose);
 //! - no update of a segment whose valve was saturated over the interval (a real valve at its
@@ -36,7 +50,7 @@
 //! Everything here is allocation-free and panic-free.
 
 use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix};
-use crate::math::exp;
+use crate::math::{exp, hypot};
 use crate::params::CiliumParams;
 use core::fmt;
 use nalgebra::{Matrix2, Vector2};
@@ -51,12 +65,18 @@ pub struct AdaptationConfig {
     /// Initial covariance of each multiplier (multiplier², on the regression normalized by the
     /// valve's pressure span), > 0: how far from 1 the first samples may move it.
     pub initial_covariance: f64,
-    /// Largest trace of a segment's 2×2 covariance, ≥ `2·initial_covariance`: the wind-up limit.
+    /// Largest eigenvalue of a segment's 2×2 covariance, ≥ `initial_covariance`: the wind-up
+    /// limit on the direction that lacks excitation.
     pub max_covariance: f64,
     /// Range `[min, max]` of every multiplier, `0 < min ≤ 1 ≤ max`.
     pub bounds: [f64; 2],
     /// No update while `|φ_i|` (the regressor over the pressure span) is below this, ≥ 0.
     pub min_excitation: f64,
+    /// Time constant `τ` of the regression filter (s), ≥ 0; 0 regresses the raw samples with
+    /// the measured `q̇`. The default, 30 ms, passes the beat (≤ 1 cycle/s) and its first
+    /// harmonics and averages a 100-fps camera's frames three at a time. After a saturated
+    /// interval (and at the start) a segment waits `3τ` before it updates again.
+    pub filter_time: f64,
 }
 
 impl Default for AdaptationConfig {
@@ -67,6 +87,7 @@ impl Default for AdaptationConfig {
             max_covariance: 100.0,
             bounds: [0.3, 3.0],
             min_excitation: 0.02,
+            filter_time: 0.03,
         }
     }
 }
@@ -161,6 +182,13 @@ pub struct RegressionSample {
 }
 
 impl RegressionSample {
+    /// All zeros.
+    pub const ZERO: Self = Self {
+        target: Vector2::new(0.0, 0.0),
+        elastic: Vector2::new(0.0, 0.0),
+        damping: Vector2::new(0.0, 0.0),
+    };
+
     /// The sample of `model` for the pressure `pressure` held up to the measured `(q, q̇)`.
     ///
     /// # Example
@@ -225,6 +253,21 @@ pub struct AdaptationState {
     /// Per segment: updates that used their sample, and those skipped as frozen (saturated),
     /// not excited or rejected (in that order).
     pub counts: [[u64; 4]; 2],
+    /// The regression filter's memory (with `filter_time > 0`, after the first sample).
+    pub filter: Option<RegressionFilter>,
+}
+
+/// Memory of the regression filter `F = 1/(τs + 1)` applied to both sides of the regression.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RegressionFilter {
+    /// `F[q]` (1/m).
+    pub q: Vector2<f64>,
+    /// `q` at the last update (1/m).
+    pub previous: Vector2<f64>,
+    /// `F[y]`: the filtered target (over the pressure span).
+    pub target: Vector2<f64>,
+    /// Time each segment has been filtered without saturation (s).
+    pub clean: [f64; 2],
 }
 
 impl AdaptationState {
@@ -262,13 +305,11 @@ impl AdaptationConfig {
                 "finite and > 0",
             );
         }
-        if !(self.max_covariance.is_finite()
-            && self.max_covariance >= 2.0 * self.initial_covariance)
-        {
+        if !(self.max_covariance.is_finite() && self.max_covariance >= self.initial_covariance) {
             return bad(
                 "max_covariance",
                 self.max_covariance,
-                "finite and >= 2 * initial_covariance (the trace of the initial covariance)",
+                "finite and >= initial_covariance",
             );
         }
         let [lo, hi] = self.bounds;
@@ -280,6 +321,9 @@ impl AdaptationConfig {
         }
         if !(self.min_excitation.is_finite() && self.min_excitation >= 0.0) {
             return bad("min_excitation", self.min_excitation, "finite and >= 0");
+        }
+        if !(self.filter_time.is_finite() && self.filter_time >= 0.0) {
+            return bad("filter_time", self.filter_time, "finite and >= 0 (s)");
         }
         Ok(())
     }
@@ -293,7 +337,71 @@ impl AdaptationConfig {
             covariance: [Matrix2::identity() * self.initial_covariance; 2],
             command: None,
             counts: [[0; 4]; 2],
+            filter: None,
         })
+    }
+
+    /// Learns from the interval of `dt` seconds that ends now: the command held over it
+    /// (`state.command`) and the state `(q, q̇)` of `model` measured at its end; `frozen[i]`:
+    /// segment `i`'s valve was saturated. With `filter_time > 0` both sides of the regression
+    /// are low-pass filtered, and the damping regressor uses the filter's derivative of `q`
+    /// instead of the measured `q̇`.
+    pub fn learn(
+        &self,
+        model: &CiliumParams,
+        state: &mut AdaptationState,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+        dt: f64,
+        frozen: [bool; 2],
+    ) -> [UpdateOutcome; 2] {
+        let Some(pressure) = state.command.filter(|_| dt > 0.0) else {
+            return self.update(state, &RegressionSample::ZERO, 0.0, [true; 2]);
+        };
+        if !(self.filter_time > 0.0) {
+            let sample = RegressionSample::new(model, q, qd, &pressure);
+            return self.update(state, &sample, dt, frozen);
+        }
+        let tau = self.filter_time;
+        let raw = RegressionSample::new(model, q, &Vector2::zeros(), &pressure);
+        let mut f = match state.filter {
+            Some(f) => f,
+            None => RegressionFilter {
+                q: *q,
+                previous: *q,
+                target: raw.target,
+                clean: [0.0; 2],
+            },
+        };
+        // Exact discretizations of F over the interval: the pressure was held (zero-order
+        // hold), `q` moved continuously (first-order hold between the two samples).
+        let decay = exp(-dt / tau);
+        let slope = (q - f.previous) * (tau / dt);
+        f.q = q - slope + (f.q - f.previous + slope) * decay;
+        f.previous = *q;
+        f.target = raw.target + (f.target - raw.target) * decay;
+        // F[q̇] = (q − F[q])/τ, exactly.
+        let rate = (q - f.q) / tau;
+        let filtered = RegressionSample::new(model, &f.q, &rate, &Vector2::zeros());
+        let sample = RegressionSample {
+            target: f.target,
+            elastic: filtered.elastic,
+            damping: filtered.damping,
+        };
+        let mut hold = frozen;
+        for i in 0..2 {
+            f.clean[i] = if frozen[i] { 0.0 } else { f.clean[i] + dt };
+            // The filter remembers the saturated interval (and its start) for a few τ.
+            hold[i] = frozen[i] || f.clean[i] < 3.0 * tau;
+        }
+        let finite = f
+            .q
+            .iter()
+            .chain(f.target.iter())
+            .chain(f.previous.iter())
+            .all(|v| v.is_finite());
+        state.filter = if finite { Some(f) } else { None };
+        self.update(state, &sample, dt, hold)
     }
 
     /// One recursive-least-squares step per segment with the sample of an interval of `dt`
@@ -307,12 +415,13 @@ impl AdaptationConfig {
     /// use nalgebra::Vector2;
     /// let cfg = AdaptationConfig::default();
     /// let mut state = cfg.start().unwrap();
-    /// // Noise-free samples of s_k = 1.3, s_d = 0.8 on both segments, in quadrature.
-    /// for k in 0..2000 {
-    ///     let (s, c) = (k as f64 * 3e-3).sin_cos();
+    /// // Noise-free samples of s_k = 1.3, s_d = 0.8 on both segments, in quadrature, every
+    /// // 10 ms for 30 s: the initial guess (1, 1) is forgotten as e^(−t/T), T = 1 s.
+    /// for k in 0..3000 {
+    ///     let (s, c) = (k as f64 * 0.03).sin_cos();
     ///     let (e, d) = (Vector2::new(0.5 + 0.3 * s, 0.4 + 0.2 * s), Vector2::new(0.2 * c, 0.3 * c));
     ///     let target = e * 1.3 + d * 0.8;
-    ///     cfg.update(&mut state, &RegressionSample { target, elastic: e, damping: d }, 1e-3, [false; 2]);
+    ///     cfg.update(&mut state, &RegressionSample { target, elastic: e, damping: d }, 0.01, [false; 2]);
     /// }
     /// let m = state.multipliers();
     /// assert_relative_eq!(m.stiffness[1], 1.3, max_relative = 1e-9);
@@ -373,11 +482,7 @@ impl AdaptationConfig {
         let gain = p_phi / s;
         let error = y - theta.dot(phi);
         let mut next_theta = *theta + gain * error;
-        let mut next_p = (p - gain * p_phi.transpose()) / lambda;
-        // Symmetric by construction up to rounding; keep it exactly so.
-        let off = 0.5 * (next_p[(0, 1)] + next_p[(1, 0)]);
-        next_p[(0, 1)] = off;
-        next_p[(1, 0)] = off;
+        let next_p = (p - gain * p_phi.transpose()) / lambda;
         let finite = next_theta.iter().chain(next_p.iter()).all(|v| v.is_finite());
         if !(finite && s.is_finite() && s > 0.0) {
             return UpdateOutcome::Rejected;
@@ -387,16 +492,40 @@ impl AdaptationConfig {
             // Not f64::clamp: it panics on lo > hi (settings are public fields).
             *v = v.max(lo).min(hi);
         }
-        let positive = next_p[(0, 0)] > 0.0 && next_p.determinant() > 0.0;
-        if !positive {
-            next_p = Matrix2::identity() * self.initial_covariance;
-        }
-        let trace = next_p.trace();
-        if trace > self.max_covariance {
-            next_p *= self.max_covariance / trace;
-        }
         *theta = next_theta;
-        *covariance = next_p;
+        *covariance = bound_covariance(&next_p, self.initial_covariance, self.max_covariance);
         UpdateOutcome::Updated
     }
+}
+
+/// `P` made exactly symmetric with its eigenvalues capped at `max`: only the direction that
+/// lacks excitation is limited (scaling the whole matrix would also starve the direction that
+/// is being learnt). A `P` that rounding made indefinite restarts at `initial · I`.
+fn bound_covariance(p: &Matrix2<f64>, initial: f64, max: f64) -> Matrix2<f64> {
+    let (a, b, c) = (p[(0, 0)], 0.5 * (p[(0, 1)] + p[(1, 0)]), p[(1, 1)]);
+    let sym = Matrix2::new(a, b, b, c);
+    let mean = 0.5 * (a + c);
+    let radius = hypot(0.5 * (a - c), b);
+    let high = mean + radius;
+    // det/high rather than mean − radius, which cancels when one direction has wound up.
+    let low = if high > 0.0 { (a * c - b * b) / high } else { high };
+    if !(low > 0.0) {
+        return Matrix2::identity() * initial;
+    }
+    if high <= max {
+        return sym;
+    }
+    if low >= max {
+        return Matrix2::identity() * max;
+    }
+    // The unit eigenvector of `high`: the larger of its two equivalent forms (radius > 0 here).
+    let v1 = Vector2::new(b, high - a);
+    let v2 = Vector2::new(high - c, b);
+    let v = if v1.norm_squared() >= v2.norm_squared() {
+        v1
+    } else {
+        v2
+    };
+    let v = v / v.norm();
+    sym - v * v.transpose() * (high - max)
 }

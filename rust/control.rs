@@ -18,9 +18,7 @@
 //! the law uses them (the robust law's feed-forward along the reference, the paper's
 //! cancellation at the measured state).
 
-use crate::adaptation::{
-    AdaptationConfig, AdaptationError, AdaptationState, Multipliers, RegressionSample,
-};
+use crate::adaptation::{AdaptationConfig, AdaptationError, AdaptationState, Multipliers};
 use crate::dynamics::{coriolis_from, mass_matrix};
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
@@ -282,11 +280,8 @@ impl<P: TipPath> TrackingController<P> {
         let (Some(cfg), Some(mut memory)) = (&self.adaptation, state.adaptation) else {
             return state.adaptation;
         };
-        if let Some(pressure) = memory.command.filter(|_| dt > 0.0) {
-            let sample = RegressionSample::new(&self.model, q, qd, &pressure);
-            let frozen = state.saturation_sign.map(|s| s != 0.0);
-            cfg.update(&mut memory, &sample, dt, frozen);
-        }
+        let frozen = state.saturation_sign.map(|s| s != 0.0);
+        cfg.learn(&self.model, &mut memory, q, qd, dt, frozen);
         Some(memory)
     }
 

@@ -37,7 +37,7 @@ fn step_size() -> impl Strategy<Value = f64> {
     ]
 }
 
-fn controllers() -> [TrackingController<TipLoop>; 2] {
+fn controllers() -> [TrackingController<TipLoop>; 3] {
     let model = CiliumParams::nominal();
     let path = TipLoop::design(model.length, 0.5).unwrap();
     let paper = TrackingController::paper(path, model);
@@ -45,7 +45,11 @@ fn controllers() -> [TrackingController<TipLoop>; 2] {
         law: PressureLaw::robust(&model),
         ..paper
     };
-    [paper, robust]
+    let adaptive = TrackingController {
+        adaptation: Some(cilia::AdaptationConfig::default()),
+        ..robust
+    };
+    [paper, robust, adaptive]
 }
 
 proptest! {
@@ -67,7 +71,7 @@ proptest! {
 
     #[test]
     fn controller_updates_are_finite_and_within_the_valve_limits(
-        law in 0usize..2,
+        law in 0usize..3,
         start in (any_number(), any_number(), any_number(), any_number()),
         steps in prop::collection::vec(
             (step_size(), any_number(), any_number(), any_number(), any_number()), 1..8),
@@ -93,6 +97,15 @@ proptest! {
                     let r = out.reference.unwrap();
                     prop_assert!(r.q.iter().chain(r.qd.iter()).chain(r.qdd.iter())
                         .all(|v| v.is_finite()));
+                    // The adaptation's memory stays finite and within its bounds.
+                    if let (Some(cfg), Some(a)) = (ctl.adaptation, state.adaptation) {
+                        for i in 0..2 {
+                            prop_assert!(a.theta[i].iter()
+                                .all(|v| (cfg.bounds[0]..=cfg.bounds[1]).contains(v)));
+                            let e = a.covariance[i].symmetric_eigenvalues();
+                            prop_assert!(e.min() > 0.0 && e.max() <= cfg.max_covariance * (1.0 + 1e-12));
+                        }
+                    }
                 }
                 Err(e) => {
                     // Nothing is committed on error: the memory is as it was.

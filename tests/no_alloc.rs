@@ -50,17 +50,37 @@ fn main() {
     let dt = 5e-5;
     let mut sink = 0.0;
 
-    for (name, law) in [
-        ("computed torque", PressureLaw::paper()),
+    let mut stiffer = plant;
+    stiffer.stiffness = plant.stiffness.map(|k| k * 1.3);
+    let raw = cilia::AdaptationConfig {
+        filter_time: 0.0,
+        ..cilia::AdaptationConfig::default()
+    };
+    for (name, law, adaptation) in [
+        ("computed torque", PressureLaw::paper(), None),
         (
             "feed-forward PID",
             PressureLaw::feedforward_pid(&plant, 2.0, 5.0, 0.0),
+            None,
+        ),
+        (
+            "feed-forward PID, adaptive",
+            PressureLaw::robust(&plant),
+            Some(cilia::AdaptationConfig::default()),
+        ),
+        (
+            "computed torque, adaptive, raw samples",
+            PressureLaw::paper(),
+            Some(raw),
         ),
     ] {
         let controller = TrackingController {
             law,
+            adaptation,
             ..TrackingController::paper(path, plant)
         };
+        // The adaptive runs drive a plant 30% stiffer than the model, so that they learn.
+        let plant = if adaptation.is_some() { stiffer } else { plant };
         let mut x = State::at_rest(Vector2::new(450.0, 160.0));
         let mut memory = controller.start(0.0, &x.q, &x.qd).unwrap();
         count(
@@ -75,6 +95,9 @@ fn main() {
             },
         );
         sink += x.q[0];
+        if let Some(a) = memory.adaptation {
+            assert!(a.counts.iter().all(|c| c[0] > 10_000), "{name}: {:?}", a.counts);
+        }
     }
 
     let wave = TrapezoidWave::paper(8.0);

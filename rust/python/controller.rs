@@ -57,12 +57,13 @@ fn check_gain(v: f64, name: &str) -> PyResult<f64> {
 }
 
 /// The keys of the `adapt` dict, as in [`AdaptationConfig`].
-const ADAPT_KEYS: [&str; 5] = [
+const ADAPT_KEYS: [&str; 6] = [
     "forgetting_time",
     "initial_covariance",
     "max_covariance",
     "bounds",
     "min_excitation",
+    "filter_time",
 ];
 
 /// `adapt`: `None`/`False` (off), `True` (defaults) or a dict overriding some defaults.
@@ -94,6 +95,7 @@ fn adaptation_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<AdaptationC
             "initial_covariance" => cfg.initial_covariance = number()?,
             "max_covariance" => cfg.max_covariance = number()?,
             "min_excitation" => cfg.min_excitation = number()?,
+            "filter_time" => cfg.filter_time = number()?,
             "bounds" => {
                 cfg.bounds = value.extract::<[f64; 2]>().map_err(|_| {
                     value_error(format!(
@@ -140,6 +142,7 @@ fn adaptation_to_dict<'py>(
     settings.set_item("max_covariance", cfg.max_covariance)?;
     settings.set_item("bounds", cfg.bounds)?;
     settings.set_item("min_excitation", cfg.min_excitation)?;
+    settings.set_item("filter_time", cfg.filter_time)?;
     d.set_item("settings", settings)?;
     Ok(d)
 }
