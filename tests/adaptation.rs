@@ -441,9 +441,10 @@ fn a_plant_30_percent_off_is_learnt_in_the_sampled_loop() {
             }
             if damping_model == DampingModel::FullDrag {
                 // With the coupled drag the loop 30% off needs pressures beyond the valves' range
-                // for part of the beat (30% stiffer: ~159 kPa of the tip valve's 140 kPa). Out
-                // of reach, whatever the model; the multipliers are still right (above),
-                // learnt while the valves were within their limits.
+                // for part of the beat (30% stiffer: ~159 kPa of the tip valve's 140 kPa; 30%
+                // softer, the weaker spring cannot pull the tip back against the drag fast
+                // enough: −59 kPa). Out of reach, whatever the model; the multipliers are still
+                // right (above), learnt while the valves were within their limits.
                 assert!(saturated > 0.05, "{saturated}");
                 continue;
             }
