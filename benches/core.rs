@@ -6,7 +6,10 @@ use cilia::dynamics::{coriolis_from, forward_dynamics, mass_matrix};
 use cilia::integrate::{rk4_step, State};
 use cilia::kinematics::tip;
 use cilia::simulate::{simulate, ControlTiming, SimulationConfig};
-use cilia::{CiliumParams, Controller, DampingModel, PressureLaw, TipLoop, TrackingController};
+use cilia::{
+    AdaptationConfig, CiliumParams, Controller, DampingModel, PressureLaw, TipLoop,
+    TrackingController,
+};
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector2;
 use std::hint::black_box;
@@ -69,12 +72,18 @@ fn per_step(c: &mut Criterion) {
         })
     });
     let path = TipLoop::design(p.length, 0.5).unwrap();
-    for (name, law) in [
-        ("computed torque", PressureLaw::paper()),
-        ("feed-forward PID", PressureLaw::robust(&p)),
+    for (name, law, adaptation) in [
+        ("computed torque", PressureLaw::paper(), None),
+        ("feed-forward PID", PressureLaw::robust(&p), None),
+        (
+            "feed-forward PID, adaptive",
+            PressureLaw::robust(&p),
+            Some(AdaptationConfig::default()),
+        ),
     ] {
         let controller = TrackingController {
             law,
+            adaptation,
             ..TrackingController::paper(path, p)
         };
         let q0 = Vector2::new(450.0, 160.0);

@@ -49,7 +49,9 @@
 //!
 //! Everything here is allocation-free and panic-free.
 
-use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix};
+use crate::dynamics::{
+    actuation_force, coriolis_from, damping_matrix, elastic_force, mass_matrix,
+};
 use crate::math::{exp, hypot};
 use crate::params::CiliumParams;
 use core::fmt;
@@ -215,20 +217,30 @@ impl RegressionSample {
     ) -> Self {
         let mass = mass_matrix(model, q);
         let bias = coriolis_from(&mass, qd) * qd + mass.gravity;
-        let elastic = elastic_force(model, q);
-        let damping = damping_matrix(model, q) * qd;
-        let mut s = Self {
-            target: Vector2::zeros(),
-            elastic: Vector2::zeros(),
-            damping: Vector2::zeros(),
-        };
+        Self::from_forces(
+            model,
+            &(actuation_force(model, pressure) - bias),
+            &elastic_force(model, q),
+            &(damping_matrix(model, q) * qd),
+        )
+    }
+
+    /// The sample from generalized forces (N·m²): each divided by `a_i` and the valve's span.
+    #[inline]
+    fn from_forces(
+        model: &CiliumParams,
+        target: &Vector2<f64>,
+        elastic: &Vector2<f64>,
+        damping: &Vector2<f64>,
+    ) -> Self {
+        let mut s = Self::ZERO;
         for i in 0..2 {
             // a_i > 0 and P_max > P_min for valid parameters; an invalid model gives non-finite
             // samples, which the update rejects.
-            let scale = model.area[i] * (model.pressure_max[i] - model.pressure_min[i]);
-            s.target[i] = (model.area[i] * pressure[i] - bias[i]) / scale;
-            s.elastic[i] = elastic[i] / scale;
-            s.damping[i] = damping[i] / scale;
+            let inverse = 1.0 / (model.area[i] * (model.pressure_max[i] - model.pressure_min[i]));
+            s.target[i] = target[i] * inverse;
+            s.elastic[i] = elastic[i] * inverse;
+            s.damping[i] = damping[i] * inverse;
         }
         s
     }
@@ -363,7 +375,13 @@ impl AdaptationConfig {
             return self.update(state, &sample, dt, frozen);
         }
         let tau = self.filter_time;
-        let raw = RegressionSample::new(model, q, &Vector2::zeros(), &pressure);
+        // The target's own terms: the Coriolis term needs q̇ and is 1e-4 of K q or less (like the
+        // inertial term left out, DESIGN.md §6); gravity, when on, is a function of q.
+        let mut force = actuation_force(model, &pressure);
+        if model.has_gravity() {
+            force -= mass_matrix(model, q).gravity;
+        }
+        let raw = RegressionSample::from_forces(model, &force, &Vector2::zeros(), &Vector2::zeros());
         let mut f = match state.filter {
             Some(f) => f,
             None => RegressionFilter {
@@ -382,12 +400,13 @@ impl AdaptationConfig {
         f.target = raw.target + (f.target - raw.target) * decay;
         // F[q̇] = (q − F[q])/τ, exactly.
         let rate = (q - f.q) / tau;
-        let filtered = RegressionSample::new(model, &f.q, &rate, &Vector2::zeros());
-        let sample = RegressionSample {
-            target: f.target,
-            elastic: filtered.elastic,
-            damping: filtered.damping,
-        };
+        let mut sample = RegressionSample::from_forces(
+            model,
+            &Vector2::zeros(),
+            &elastic_force(model, &f.q),
+            &(damping_matrix(model, &f.q) * rate),
+        );
+        sample.target = f.target;
         let mut hold = frozen;
         for i in 0..2 {
             f.clean[i] = if frozen[i] { 0.0 } else { f.clean[i] + dt };
@@ -435,6 +454,7 @@ impl AdaptationConfig {
         frozen: [bool; 2],
     ) -> [UpdateOutcome; 2] {
         let mut outcome = [UpdateOutcome::Frozen; 2];
+        let lambda = exp(-dt / self.forgetting_time);
         for i in 0..2 {
             outcome[i] = if frozen[i] || !(dt > 0.0) {
                 UpdateOutcome::Frozen
@@ -444,7 +464,7 @@ impl AdaptationConfig {
                     &mut state.covariance[i],
                     &sample.regressor(i),
                     sample.target[i],
-                    dt,
+                    lambda,
                 )
             };
             let slot = match outcome[i] {
@@ -466,7 +486,7 @@ impl AdaptationConfig {
         covariance: &mut Matrix2<f64>,
         phi: &Vector2<f64>,
         y: f64,
-        dt: f64,
+        lambda: f64,
     ) -> UpdateOutcome {
         if !(phi[0].is_finite() && phi[1].is_finite() && y.is_finite()) {
             return UpdateOutcome::Rejected;
@@ -475,7 +495,6 @@ impl AdaptationConfig {
         if excitation == 0.0 || excitation < self.min_excitation * self.min_excitation {
             return UpdateOutcome::NotExcited;
         }
-        let lambda = exp(-dt / self.forgetting_time);
         let p = *covariance;
         let p_phi = p * phi;
         let s = lambda + phi.dot(&p_phi);
@@ -504,11 +523,16 @@ impl AdaptationConfig {
 fn bound_covariance(p: &Matrix2<f64>, initial: f64, max: f64) -> Matrix2<f64> {
     let (a, b, c) = (p[(0, 0)], 0.5 * (p[(0, 1)] + p[(1, 0)]), p[(1, 1)]);
     let sym = Matrix2::new(a, b, b, c);
+    let det = a * c - b * b;
+    // Both eigenvalues positive and their sum within the cap: nothing to do (the usual case).
+    if a > 0.0 && det > 0.0 && a + c <= max {
+        return sym;
+    }
     let mean = 0.5 * (a + c);
     let radius = hypot(0.5 * (a - c), b);
     let high = mean + radius;
     // det/high rather than mean − radius, which cancels when one direction has wound up.
-    let low = if high > 0.0 { (a * c - b * b) / high } else { high };
+    let low = if high > 0.0 { det / high } else { high };
     if !(low > 0.0) {
         return Matrix2::identity() * initial;
     }

@@ -240,12 +240,20 @@ class Controller:
             Range of the multipliers.
         ``min_excitation`` (default 0.02)
             No update while the regressor is below this fraction of the valve's pressure span.
+        ``filter_time`` (s, default 0.03)
+            Both sides of the regression are low-pass filtered with this time constant and
+            the damping regressor uses the filter's derivative of ``q`` instead of the given
+            ``q'`` (an estimate on any rig, which biases least squares); 0 regresses the raw
+            samples. A segment waits ``3·filter_time`` after a saturated interval.
 
-        Two multipliers per segment scale the model's elastic and damping pressures
-        ``A⁻¹K q`` and ``A⁻¹D(q) q'`` wherever the law uses them; recursive least squares
-        learns them from the pressure held over each control interval and the state measured
-        at its end (``cilia.adaptation`` in the Rust core documents the regression). A
-        segment's valve at its limit freezes its update. The multipliers are in
+        Two multipliers per segment (dimensionless, 1 = the model as given) scale the
+        model's elastic and damping pressures ``A⁻¹K q`` and ``A⁻¹D(q) q'`` (Pa) wherever the
+        law uses them; recursive least squares learns them from the pressure held over each
+        control interval and the state measured at its end (the Rust core's ``adaptation``
+        module documents the regression). A segment's valve at its limit freezes its update.
+        The regression trusts ``q``: with camera-rate sensing the estimate between frames is
+        the estimator's model prediction, and the damping multipliers come out low (measured
+        at 100 fps: 0.88 / 0.52 for a true 1). The multipliers are in
         :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`, in the result's
         ``stiffness_scale`` and ``damping_scale``. With the paper's law they scale its
         cancellation terms, which does not rescue that law on a mismatched plant: it saturates
