@@ -30,11 +30,12 @@
 //! whose errors enter the regressor, biases least squares towards zero ("errors in variables").
 //! Measured on the built-in model, stiffness ×1.3, robust law at 1 kHz through the external loop
 //! and its default estimator: the damping multipliers end at 0.97/0.94 (true 1) on the raw
-//! samples and 1.008/1.001 filtered; with 0.5% sensor noise, 0.87/0.99 raw and 0.98/0.98
-//! filtered. With the true state the filter costs a little: 1.008/1.003 against 0.997/0.995
-//! (`D(F[q]) F[q̇]` is not exactly `F[D(q) q̇]`). At camera rates the estimate between frames
-//! is the estimator's model prediction, so the regression partly learns the estimator's own
-//! model back; the filter does not cure that (100 fps: damping 0.88/0.52).
+//! samples and 0.999/1.001 filtered; with 0.5% sensor noise, 0.87/0.99 raw and 0.98/0.98
+//! filtered. With the true state both are close: 0.9997/1.003 filtered (`D(F[q]) F[q̇]` is
+//! not exactly `F[D(q) q̇]`), 0.997/0.995 raw. At camera rates the estimate between frames is
+//! the estimator's model prediction, so the regression partly learns the estimator's own model
+//! back; the filter does not cure that (100 fps, one frame late: damping 0.88/0.52, stiffness
+//! 1.299/1.295).
 //!
 //! Safeguards, each a setting of [`AdaptationConfig`]:
 //! - forgetting with a time constant (`λ = exp(−Δt/T)` per update), so the memory is the same
@@ -49,9 +50,7 @@
 //!
 //! Everything here is allocation-free and panic-free.
 
-use crate::dynamics::{
-    actuation_force, coriolis_from, damping_matrix, elastic_force, mass_matrix,
-};
+use crate::dynamics::{actuation_force, coriolis_from, damping_matrix, elastic_force, mass_matrix};
 use crate::math::{exp, hypot};
 use crate::params::CiliumParams;
 use core::fmt;
@@ -370,7 +369,7 @@ impl AdaptationConfig {
         let Some(pressure) = state.command.filter(|_| dt > 0.0) else {
             return self.update(state, &RegressionSample::ZERO, 0.0, [true; 2]);
         };
-        if !(self.filter_time > 0.0) {
+        if self.filter_time.is_nan() || self.filter_time <= 0.0 {
             let sample = RegressionSample::new(model, q, qd, &pressure);
             return self.update(state, &sample, dt, frozen);
         }
@@ -381,7 +380,8 @@ impl AdaptationConfig {
         if model.has_gravity() {
             force -= mass_matrix(model, q).gravity;
         }
-        let raw = RegressionSample::from_forces(model, &force, &Vector2::zeros(), &Vector2::zeros());
+        let raw =
+            RegressionSample::from_forces(model, &force, &Vector2::zeros(), &Vector2::zeros());
         let mut f = match state.filter {
             Some(f) => f,
             None => RegressionFilter {
@@ -413,12 +413,11 @@ impl AdaptationConfig {
             // The filter remembers the saturated interval (and its start) for a few τ.
             hold[i] = frozen[i] || f.clean[i] < 3.0 * tau;
         }
-        let finite = f
-            .q
-            .iter()
-            .chain(f.target.iter())
-            .chain(f.previous.iter())
-            .all(|v| v.is_finite());
+        let finite =
+            f.q.iter()
+                .chain(f.target.iter())
+                .chain(f.previous.iter())
+                .all(|v| v.is_finite());
         state.filter = if finite { Some(f) } else { None };
         self.update(state, &sample, dt, hold)
     }
@@ -456,7 +455,7 @@ impl AdaptationConfig {
         let mut outcome = [UpdateOutcome::Frozen; 2];
         let lambda = exp(-dt / self.forgetting_time);
         for i in 0..2 {
-            outcome[i] = if frozen[i] || !(dt > 0.0) {
+            outcome[i] = if frozen[i] || dt.is_nan() || dt <= 0.0 {
                 UpdateOutcome::Frozen
             } else {
                 self.segment_step(
@@ -502,7 +501,10 @@ impl AdaptationConfig {
         let error = y - theta.dot(phi);
         let mut next_theta = *theta + gain * error;
         let next_p = (p - gain * p_phi.transpose()) / lambda;
-        let finite = next_theta.iter().chain(next_p.iter()).all(|v| v.is_finite());
+        let finite = next_theta
+            .iter()
+            .chain(next_p.iter())
+            .all(|v| v.is_finite());
         if !(finite && s.is_finite() && s > 0.0) {
             return UpdateOutcome::Rejected;
         }
@@ -533,7 +535,7 @@ fn bound_covariance(p: &Matrix2<f64>, initial: f64, max: f64) -> Matrix2<f64> {
     let high = mean + radius;
     // det/high rather than mean − radius, which cancels when one direction has wound up.
     let low = if high > 0.0 { det / high } else { high };
-    if !(low > 0.0) {
+    if low.is_nan() || low <= 0.0 {
         return Matrix2::identity() * initial;
     }
     if high <= max {

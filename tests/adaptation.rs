@@ -9,7 +9,6 @@ use cilia::adaptation::{AdaptationConfig, AdaptationState, RegressionSample, Upd
 use cilia::integrate::State;
 use cilia::metrics::swept_area;
 use cilia::simulate::{simulate, ControlTiming, SimulationConfig, Trajectory};
-use cilia::trajectory::TipPath;
 use cilia::{
     CiliumParams, ControlError, Controller, DampingModel, PressureLaw, TipLoop, TrackingController,
 };
@@ -156,9 +155,17 @@ fn a_saturated_segment_is_frozen() {
     assert!((state.multipliers().stiffness[1] - TRUTH[1].0).abs() < 1e-3);
     // No interval (dt = 0, e.g. the same time twice) freezes both.
     let before = state;
-    let out = cfg.update(&mut state, &sample(1.0, TRUTH, Vector2::zeros()), 0.0, [false; 2]);
+    let out = cfg.update(
+        &mut state,
+        &sample(1.0, TRUTH, Vector2::zeros()),
+        0.0,
+        [false; 2],
+    );
     assert_eq!(out, [UpdateOutcome::Frozen; 2]);
-    assert_eq!((state.theta, state.covariance), (before.theta, before.covariance));
+    assert_eq!(
+        (state.theta, state.covariance),
+        (before.theta, before.covariance)
+    );
 }
 
 #[test]
@@ -175,7 +182,10 @@ fn without_excitation_nothing_moves_and_the_covariance_stays_bounded() {
         let out = cfg.update(&mut state, &still, 1e-3, [false; 2]);
         assert_eq!(out, [UpdateOutcome::NotExcited; 2]);
     }
-    assert_eq!((state.theta, state.covariance), (start.theta, start.covariance));
+    assert_eq!(
+        (state.theta, state.covariance),
+        (start.theta, start.covariance)
+    );
 
     // Excitation in one direction only (a held pose: q constant, q̇ = 0) for 100 forgetting
     // times: unbounded, the damping direction's covariance would grow by e^100. The cap limits
@@ -197,10 +207,17 @@ fn without_excitation_nothing_moves_and_the_covariance_stays_bounded() {
     // steady state (1 − λ)/φ² ≈ 4e-3, and is learnt.
     for p in state.covariance {
         assert!((p[(1, 1)] / cfg.max_covariance - 1.0).abs() < 1e-9, "{p}");
-        assert!((p[(0, 0)] / ((1.0 - (-1e-3f64).exp()) / 0.25) - 1.0).abs() < 1e-6, "{p}");
+        assert!(
+            (p[(0, 0)] / ((1.0 - (-1e-3f64).exp()) / 0.25) - 1.0).abs() < 1e-6,
+            "{p}"
+        );
     }
     let m = state.multipliers();
-    assert!((m.stiffness[0] - 1.3).abs() < 1e-9 && (m.stiffness[1] - 0.6).abs() < 1e-9, "{m:?} {:?}", state.covariance);
+    assert!(
+        (m.stiffness[0] - 1.3).abs() < 1e-9 && (m.stiffness[1] - 0.6).abs() < 1e-9,
+        "{m:?} {:?}",
+        state.covariance
+    );
 }
 
 #[test]
@@ -217,13 +234,17 @@ fn non_finite_samples_are_rejected_and_change_nothing() {
         let out = cfg.update(&mut state, &s, 1e-3, [false; 2]);
         assert_eq!(out, [UpdateOutcome::Rejected; 2], "{bad}");
     }
-    assert_eq!((state.theta, state.covariance), (start.theta, start.covariance));
+    assert_eq!(
+        (state.theta, state.covariance),
+        (start.theta, start.covariance)
+    );
     assert_eq!(state.counts, [[0, 0, 0, 3]; 2]);
 }
 
 #[test]
 fn settings_out_of_range_are_typed_errors_when_the_controller_starts() {
-    let cases: [(&str, fn(&mut AdaptationConfig)); 8] = [
+    type Spoil = fn(&mut AdaptationConfig);
+    let cases: [(&str, Spoil); 8] = [
         ("forgetting_time", |c| c.forgetting_time = 0.0),
         ("forgetting_time", |c| c.forgetting_time = f64::INFINITY),
         ("initial_covariance", |c| c.initial_covariance = -1.0),
@@ -268,10 +289,7 @@ fn the_filtered_regression_recovers_the_multipliers_of_a_synthetic_beat() {
             300.0 + 120.0 * (w * t).sin(),
             150.0 + 80.0 * (w * t + 1.0).sin(),
         );
-        let qd = Vector2::new(
-            120.0 * w * (w * t).cos(),
-            80.0 * w * (w * t + 1.0).cos(),
-        );
+        let qd = Vector2::new(120.0 * w * (w * t).cos(), 80.0 * w * (w * t + 1.0).cos());
         (q, qd)
     };
     let pressure = |t: f64| {
@@ -307,7 +325,10 @@ fn the_filtered_regression_recovers_the_multipliers_of_a_synthetic_beat() {
     // The first update (no command yet) and the filter's warm-up of 3τ = 90 ms; segment 0 also
     // the saturated half second and 3τ after it (±1 update for the rounding of the times).
     assert!((89..=91).contains(&frozen_for[1]), "{frozen_for:?}");
-    assert!((588..=591).contains(&(frozen_for[0] - frozen_for[1])), "{frozen_for:?}");
+    assert!(
+        (588..=591).contains(&(frozen_for[0] - frozen_for[1])),
+        "{frozen_for:?}"
+    );
     let m = state.multipliers();
     for i in 0..2 {
         assert!((m.stiffness[i] - truth[i].0).abs() < 1e-6, "{m:?}");
@@ -452,8 +473,14 @@ fn a_plant_30_percent_off_is_learnt_in_the_sampled_loop() {
             // The feedback alone leaves a tracking error the adapted feed-forward removes:
             // from the second cycle on, at least ten times smaller.
             for c in 1..6 {
-                assert!((adaptive[c].0 - 1.0).abs() < 0.002, "cycle {c}: {adaptive:?}");
-                assert!(adaptive[c].1 < 0.1 * fixed[c].1, "cycle {c}: {adaptive:?} {fixed:?}");
+                assert!(
+                    (adaptive[c].0 - 1.0).abs() < 0.002,
+                    "cycle {c}: {adaptive:?}"
+                );
+                assert!(
+                    adaptive[c].1 < 0.1 * fixed[c].1,
+                    "cycle {c}: {adaptive:?} {fixed:?}"
+                );
             }
             assert!((adaptive[0].0 - 1.0).abs() < 0.05);
         }
@@ -478,7 +505,10 @@ fn adaptation_alone_recovers_the_loop_without_feedback() {
         println!("feed-forward only x{factor}: fixed {fixed:.4?}\n  adaptive {adaptive:.4?}");
         assert!((fixed[5].0 - open).abs() < 0.01, "{fixed:?}");
         for c in 1..6 {
-            assert!((adaptive[c].0 - 1.0).abs() < 0.005, "cycle {c}: {adaptive:?}");
+            assert!(
+                (adaptive[c].0 - 1.0).abs() < 0.005,
+                "cycle {c}: {adaptive:?}"
+            );
             assert!(adaptive[c].1 < 0.005, "cycle {c}: {adaptive:?}");
         }
     }

@@ -96,7 +96,11 @@ fn main() {
         );
         sink += x.q[0];
         if let Some(a) = memory.adaptation {
-            assert!(a.counts.iter().all(|c| c[0] > 10_000), "{name}: {:?}", a.counts);
+            assert!(
+                a.counts.iter().all(|c| c[0] > 10_000),
+                "{name}: {:?}",
+                a.counts
+            );
         }
     }
 

@@ -200,6 +200,11 @@ def track(
         help="Controller timing; auto = continuous for the paper's law, sampled otherwise.",
     ),
     control_rate: float = typer.Option(1000.0, help="Sampled controller rate (Hz)."),
+    adapt: bool = typer.Option(
+        False,
+        "--adapt/--no-adapt",
+        help="Adapt the model's k/a and d/a online (recursive least squares; default settings).",
+    ),
     cycles: float = typer.Option(5.0, help="Number of beats to simulate."),
     output: Path = typer.Option(Path("cilia-track"), "--output", "-o", help="Output folder."),
     config: Path | None = typer.Option(
@@ -225,7 +230,7 @@ def track(
     plant = _load_params(config, "--config")
     ctl_model = _load_params(model, "--model") if model else plant
     path = cilia.TipLoop.design(ctl_model.length, frequency).with_area_ratio(area_scale)
-    controller = cilia.Controller(ctl_model, path, law.value)
+    controller = cilia.Controller(ctl_model, path, law.value, adapt=adapt)
     mode = (
         timing.value
         if timing is not Timing.auto
@@ -247,8 +252,15 @@ def track(
     _run(
         output,
         fmt,
-        f"Closed loop ({law.value} law, {mode}), {frequency} cycle/s, area x{area_scale}",
-        {"frequency": frequency, "area_scale": area_scale, "law": law.value, "timing": mode},
+        f"Closed loop ({law.value} law{', adaptive' if adapt else ''}, {mode}), {frequency} "
+        f"cycle/s, area x{area_scale}",
+        {
+            "frequency": frequency,
+            "area_scale": area_scale,
+            "law": law.value,
+            "timing": mode,
+            "adapt": adapt,
+        },
         path,
         plant=plant,
         duration=cycles / frequency,

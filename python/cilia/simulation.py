@@ -548,7 +548,7 @@ class SimulationResult:
             return []
         area = self.metrics.desired_area if self.metrics else None
         tol = 1e-9 * period
-        count = int(math.floor((t[-1] - t[0]) / period + 1e-9))
+        count = math.floor((t[-1] - t[0]) / period + 1e-9)
         out = []
         for n in range(count):
             lo = int(np.searchsorted(t, t[0] + n * period - tol))

@@ -86,9 +86,9 @@ fn adaptation_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<AdaptationC
             .extract()
             .map_err(|_| value_error("adapt keys must be strings"))?;
         let number = || {
-            value.extract::<f64>().map_err(|_| {
-                value_error(format!("adapt['{k}'] must be a number, got {value}"))
-            })
+            value
+                .extract::<f64>()
+                .map_err(|_| value_error(format!("adapt['{k}'] must be a number, got {value}")))
         };
         match k.as_str() {
             "forgetting_time" => cfg.forgetting_time = number()?,

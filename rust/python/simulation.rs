@@ -33,6 +33,7 @@ enum Source {
 }
 
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 enum SourceState {
     Open,
     Tracking(TrackingState),

@@ -54,9 +54,7 @@ def size(path):
 
 
 @pytest.mark.parametrize("factor", [1.3, 0.7])
-def test_the_robust_law_with_adaptation_recovers_a_plant_30_percent_off(
-    params, path, x0, factor
-):
+def test_the_robust_law_with_adaptation_recovers_a_plant_30_percent_off(params, path, x0, factor):
     fixed = run(params, path, x0, factor, False)
     adaptive = run(params, path, x0, factor, True)
     # Measured (x1.3 / x0.7): without adaptation the PI feedback already holds 0.9985 / 1.0016
@@ -74,13 +72,12 @@ def test_the_robust_law_with_adaptation_recovers_a_plant_30_percent_off(
     # The learnt multipliers: stiffness as the plant's, damping unchanged.
     np.testing.assert_allclose(adaptive.stiffness_scale[-1], [factor, factor], rtol=1e-3)
     np.testing.assert_allclose(adaptive.damping_scale[-1], [1.0, 1.0], atol=0.02)
-    assert fixed.stiffness_scale is None and fixed.damping_scale is None
+    assert fixed.stiffness_scale is None
+    assert fixed.damping_scale is None
 
 
 @pytest.mark.parametrize(("factor", "fixed_area"), [(1.3, 0.486), (0.7, 2.473)])
-def test_adaptation_alone_recovers_the_area_without_feedback(
-    params, path, x0, factor, fixed_area
-):
+def test_adaptation_alone_recovers_the_area_without_feedback(params, path, x0, factor, fixed_area):
     # Feed-forward only: the model's inverse dynamics along the reference, no feedback.
     gains = {"loop_gain": 0.0, "integral_rate": 0.0}
     fixed = run(params, path, x0, factor, False, **gains)
@@ -97,7 +94,8 @@ def test_the_multipliers_are_visible_in_the_controller_and_the_record(params, pa
     plant = cilia.plants.ModelPlant(params.scaled(stiffness=1.3), x0=x0)
     ctl = cilia.Controller(params, path, "robust", adapt={"forgetting_time": 2.0})
     before = ctl.adaptation
-    assert before["stiffness"] == [1.0, 1.0] and before["updates"] == [0, 0]
+    assert before["stiffness"] == [1.0, 1.0]
+    assert before["updates"] == [0, 0]
     assert before["settings"]["forgetting_time"] == 2.0
     res = cilia.simulate_external(plant, ctl, duration=4.0, control_period=1e-3)
     after = ctl.adaptation
@@ -108,7 +106,8 @@ def test_the_multipliers_are_visible_in_the_controller_and_the_record(params, pa
     assert updates == 4001
     assert after["frozen"] == [90, 90]
     assert after["updates"] == [updates - 90, updates - 90]
-    assert after["not_excited"] == [0, 0] and after["rejected"] == [0, 0]
+    assert after["not_excited"] == [0, 0]
+    assert after["rejected"] == [0, 0]
     for cov in after["covariance"]:
         assert np.all(np.linalg.eigvalsh(cov) > 0)
     assert ctl.last["stiffness_scale"] == after["stiffness"]
@@ -129,8 +128,10 @@ def test_a_saturated_valve_freezes_its_segment(params, path, x0):
         ctl.step(k * 1e-3, [0.0, 0.0], [0.0, 0.0])
     assert ctl.last["saturated"] == [True, True]
     a = ctl.adaptation
-    assert a["updates"] == [0, 0] and a["frozen"] == [200, 200]
-    assert a["stiffness"] == [1.0, 1.0] and a["damping"] == [1.0, 1.0]
+    assert a["updates"] == [0, 0]
+    assert a["frozen"] == [200, 200]
+    assert a["stiffness"] == [1.0, 1.0]
+    assert a["damping"] == [1.0, 1.0]
 
 
 def test_batch_and_streamed_records_carry_the_multipliers(params, path, x0, tmp_path):
@@ -169,6 +170,39 @@ def test_batch_and_streamed_records_carry_the_multipliers(params, path, x0, tmp_
 def test_bad_adaptation_settings_are_refused(params, path, adapt, message):
     with pytest.raises(ValueError, match=message):
         cilia.Controller(params, path, "robust", adapt=adapt)
+
+
+def test_track_adapts_on_request(params, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from cilia.cli import app
+
+    params.save(tmp_path / "model.toml")
+    params.scaled(stiffness=1.3).save(tmp_path / "plant.toml")
+    out = tmp_path / "track"
+    r = CliRunner().invoke(
+        app,
+        [
+            "track",
+            "--config",
+            str(tmp_path / "plant.toml"),
+            "--model",
+            str(tmp_path / "model.toml"),
+            "--adapt",
+            "--cycles",
+            "2",
+            "--format",
+            "npz",
+            "-o",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    run = np.load(out / "run.npz")
+    np.testing.assert_allclose(run["stiffness_scale"][-1], [1.3, 1.3], rtol=1e-3)
+    assert json.loads((out / "metrics.json").read_text())["adapt"] is True
 
 
 def test_without_adaptation_nothing_is_reported(params, path):
