@@ -37,6 +37,12 @@
 //! back; the filter does not cure that (100 fps, one frame late: damping 0.88/0.52, stiffness
 //! 1.299/1.295).
 //!
+//! The regression sees the command, not the pressure that acts: behind a valve lag `τ_v` the
+//! acting pressure is about `P − τ_v Ṗ`, which reads as extra damping. Measured (stiffness ×1.3,
+//! 1 kHz): a 10-ms lag gives damping multipliers 1.17/1.34 and a 30-ms lag 1.51/2.02 (true 1);
+//! the feed-forward then leads the valves with them, and tracking still improves (RMS tip
+//! error 11.6 µm without adaptation, 0.27 µm with, at 10 ms).
+//!
 //! Safeguards, each a setting of [`AdaptationConfig`]:
 //! - forgetting with a time constant (`λ = exp(−Δt/T)` per update), so the memory is the same
 //!   at any control rate;
@@ -56,7 +62,7 @@ use crate::params::CiliumParams;
 use core::fmt;
 use nalgebra::{Matrix2, Vector2};
 
-/// Settings of the online adaptation (all dimensionless except `forgetting_time`).
+/// Settings of the online adaptation (dimensionless except the two times).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdaptationConfig {
     /// Forgetting time constant `T` (s), > 0: a sample `T` old weighs `e⁻¹`. The default, 1 s,
@@ -76,7 +82,7 @@ pub struct AdaptationConfig {
     /// Time constant `τ` of the regression filter (s), ≥ 0; 0 regresses the raw samples with
     /// the measured `q̇`. The default, 30 ms, passes the beat (≤ 1 cycle/s) and its first
     /// harmonics and averages a 100-fps camera's frames three at a time. After a saturated
-    /// interval (and at the start) a segment waits `3τ` before it updates again.
+    /// interval a segment waits `3τ` before it updates again.
     pub filter_time: f64,
 }
 
@@ -382,22 +388,27 @@ impl AdaptationConfig {
         }
         let raw =
             RegressionSample::from_forces(model, &force, &Vector2::zeros(), &Vector2::zeros());
+        // Started consistent with the sample of this instant (F[y] = y, F[q̇] = q̇), the filtered
+        // relation has no start-up transient: its residual starts at the raw sample's and
+        // decays as e^(−t/τ). No wait is needed, unlike after a saturated interval.
         let mut f = match state.filter {
-            Some(f) => f,
+            Some(mut f) => {
+                // Exact discretizations of F over the interval: the pressure was held
+                // (zero-order hold), `q` moved continuously (first-order hold between samples).
+                let decay = exp(-dt / tau);
+                let slope = (q - f.previous) * (tau / dt);
+                f.q = q - slope + (f.q - f.previous + slope) * decay;
+                f.previous = *q;
+                f.target = raw.target + (f.target - raw.target) * decay;
+                f
+            }
             None => RegressionFilter {
-                q: *q,
+                q: q - qd * tau,
                 previous: *q,
                 target: raw.target,
-                clean: [0.0; 2],
+                clean: [3.0 * tau; 2],
             },
         };
-        // Exact discretizations of F over the interval: the pressure was held (zero-order
-        // hold), `q` moved continuously (first-order hold between the two samples).
-        let decay = exp(-dt / tau);
-        let slope = (q - f.previous) * (tau / dt);
-        f.q = q - slope + (f.q - f.previous + slope) * decay;
-        f.previous = *q;
-        f.target = raw.target + (f.target - raw.target) * decay;
         // F[q̇] = (q − F[q])/τ, exactly.
         let rate = (q - f.q) / tau;
         let mut sample = RegressionSample::from_forces(

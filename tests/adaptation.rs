@@ -322,13 +322,11 @@ fn the_filtered_regression_recovers_the_multipliers_of_a_synthetic_beat() {
         }
         state.command = Some(pressure(t + 0.5 * dt));
     }
-    // The first update (no command yet) and the filter's warm-up of 3τ = 90 ms; segment 0 also
-    // the saturated half second and 3τ after it (±1 update for the rounding of the times).
-    assert!((89..=91).contains(&frozen_for[1]), "{frozen_for:?}");
-    assert!(
-        (588..=591).contains(&(frozen_for[0] - frozen_for[1])),
-        "{frozen_for:?}"
-    );
+    // Only the first update (no command yet): the filter starts consistent with the sample.
+    // Segment 0 also the saturated half second and 3τ = 90 ms after it (±1 update for the
+    // rounding of the times).
+    assert_eq!(frozen_for[1], 1);
+    assert!((588..=591).contains(&(frozen_for[0] - 1)), "{frozen_for:?}");
     let m = state.multipliers();
     for i in 0..2 {
         assert!((m.stiffness[i] - truth[i].0).abs() < 1e-6, "{m:?}");
@@ -504,12 +502,16 @@ fn adaptation_alone_recovers_the_loop_without_feedback() {
         );
         println!("feed-forward only x{factor}: fixed {fixed:.4?}\n  adaptive {adaptive:.4?}");
         assert!((fixed[5].0 - open).abs() < 0.01, "{fixed:?}");
+        // The start (a plant at rest under a mismatched command) is the largest excitation of
+        // the run and takes a few forgetting times to leave the estimate: within 0.5% of the
+        // area from the second cycle, the RMS error within 1% and then 0.3% of the loop's size.
         for c in 1..6 {
             assert!(
                 (adaptive[c].0 - 1.0).abs() < 0.005,
                 "cycle {c}: {adaptive:?}"
             );
-            assert!(adaptive[c].1 < 0.005, "cycle {c}: {adaptive:?}");
+            let limit = if c == 1 { 0.01 } else { 0.003 };
+            assert!(adaptive[c].1 < limit, "cycle {c}: {adaptive:?}");
         }
     }
 }

@@ -84,10 +84,10 @@ def test_adaptation_alone_recovers_the_area_without_feedback(params, path, x0, f
     adaptive = run(params, path, x0, factor, True, **gains)
     assert cycles_to_area(fixed) is None
     assert fixed.cycle_metrics()[-1].area_ratio == pytest.approx(fixed_area, abs=0.005)
-    # Measured: 0.969 / 1.087 in the first cycle, within 0.2% from the second.
-    assert cycles_to_area(adaptive) == (1 if factor > 1 else 2)
+    # Measured: 0.979 / 1.018 in the first cycle, within 0.25% from the second.
+    assert cycles_to_area(adaptive) == 1
     for m in adaptive.cycle_metrics()[1:]:
-        assert m.area_ratio == pytest.approx(1.0, abs=0.003)
+        assert m.area_ratio == pytest.approx(1.0, abs=0.005)
 
 
 def test_the_multipliers_are_visible_in_the_controller_and_the_record(params, path, x0):
@@ -100,12 +100,11 @@ def test_the_multipliers_are_visible_in_the_controller_and_the_record(params, pa
     res = cilia.simulate_external(plant, ctl, duration=4.0, control_period=1e-3)
     after = ctl.adaptation
     np.testing.assert_allclose(after["stiffness"], [1.3, 1.3], rtol=2e-3)
-    # One update per recorded sample: the first has no command yet, then 3τ = 90 ms of the
-    # regression filter's warm-up; every later one learns.
+    # One update per recorded sample; all but the first (no command yet) learn.
     updates = res.time.size
     assert updates == 4001
-    assert after["frozen"] == [90, 90]
-    assert after["updates"] == [updates - 90, updates - 90]
+    assert after["frozen"] == [1, 1]
+    assert after["updates"] == [updates - 1, updates - 1]
     assert after["not_excited"] == [0, 0]
     assert after["rejected"] == [0, 0]
     for cov in after["covariance"]:
