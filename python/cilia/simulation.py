@@ -235,7 +235,8 @@ class Controller:
         ``initial_covariance`` (default 1.0)
             Initial covariance of each multiplier.
         ``max_covariance`` (default 100.0)
-            Bound on each segment's covariance trace (no wind-up without excitation).
+            Cap on the eigenvalues of each segment's covariance (no wind-up in a direction
+            without excitation).
         ``bounds`` (default ``(0.3, 3.0)``)
             Range of the multipliers.
         ``min_excitation`` (default 0.02)
@@ -254,10 +255,10 @@ class Controller:
         The regression trusts ``q``: with camera-rate sensing the estimate between frames is
         the estimator's model prediction, and the damping multipliers come out low (measured
         at 100 fps: 0.88 / 0.52 for a true 1); behind a valve lag the damping multipliers
-        also absorb the lag (10 ms: 1.17 / 1.34), which the feed-forward then compensates. The multipliers are in
-        :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`, in the result's
-        ``stiffness_scale`` and ``damping_scale``. With the paper's law they scale its
-        cancellation terms, which does not rescue that law on a mismatched plant: it saturates
+        also absorb the lag (10 ms: 1.17 / 1.34), which the feed-forward then compensates.
+        The multipliers are in :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`,
+        in the result's ``stiffness_scale`` and ``damping_scale``. With the paper's law they
+        scale its cancellation terms, which does not rescue that law on a mismatched plant: it saturates
         before the multipliers have learnt, and saturated intervals are not used.
 
     Notes
