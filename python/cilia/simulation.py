@@ -258,8 +258,8 @@ class Controller:
         also absorb the lag (10 ms: 1.17 / 1.34), which the feed-forward then compensates.
         The multipliers are in :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`,
         in the result's ``stiffness_scale`` and ``damping_scale``. With the paper's law they
-        scale its cancellation terms, which does not rescue that law on a mismatched plant: it saturates
-        before the multipliers have learnt, and saturated intervals are not used.
+        scale its cancellation terms, which does not rescue that law on a mismatched plant:
+        it saturates before the multipliers have learnt, and saturated intervals are not used.
 
     Notes
     -----
