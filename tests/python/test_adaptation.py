@@ -57,17 +57,19 @@ def size(path):
 def test_the_robust_law_with_adaptation_recovers_a_plant_30_percent_off(params, path, x0, factor):
     fixed = run(params, path, x0, factor, False)
     adaptive = run(params, path, x0, factor, True)
-    # Measured (x1.3 / x0.7): without adaptation the PI feedback already holds 0.9985 / 1.0016
-    # of the area from the second cycle on (RMS tip error 0.53% / 0.54% of the loop's size);
-    # with it 1.0000 / 1.0000 and an error below 0.01%.
+    # Measured (x1.3 / x0.7) with the gains designed for the 1-kHz loop: without adaptation
+    # 0.960 / 1.054 of the area in the first cycle and 0.980 / 1.019 from the second on, RMS tip
+    # error 4.3% / 4.5% of the loop's size; with it 0.994 / 1.003 in the first cycle, within
+    # 0.05% of the area from the second and an RMS error of 0.03% / 0.02% from the third.
     assert cycles_to_area(adaptive) == 1
-    assert cycles_to_area(fixed) == 1
+    assert cycles_to_area(fixed) == (1 if factor > 1 else 2)
     a = adaptive.cycle_metrics()
     f = fixed.cycle_metrics()
     for c in range(1, CYCLES):
         assert abs(a[c].area_ratio - 1) < 0.1 * abs(f[c].area_ratio - 1)
         assert a[c].tracking_rms < 0.1 * f[c].tracking_rms
-        assert f[c].tracking_rms > 0.004 * size(path)
+        assert f[c].tracking_rms > 0.04 * size(path)
+        assert a[c].tracking_rms < 0.001 * size(path)
         assert a[c].saturation_fraction == [0.0, 0.0]
     # The learnt multipliers: stiffness as the plant's, damping unchanged.
     np.testing.assert_allclose(adaptive.stiffness_scale[-1], [factor, factor], rtol=1e-3)
