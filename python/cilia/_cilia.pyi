@@ -150,9 +150,16 @@ class Controller:
         kappa: float = 10.0,
         singular_threshold: float = 0.02,
         reference: Literal["tip", "curvature"] | None = None,
+<<<<<<< HEAD
         adapt: bool | dict[str, Any] | None = None,
+=======
+        tip_learning: float | None = None,
+>>>>>>> main
     ) -> None: ...
     def reset(self, t: float = 0.0, q: Any = None, qd: Any = None) -> None: ...
+    def learn_tip(self, t: float, tip: Any) -> None: ...
+    @property
+    def tip_correction(self) -> dict[str, Any] | None: ...
     def step(self, t: float, q: Any, qd: Any) -> F64: ...
     def step_values(
         self, t: float, q1: float, q2: float, qd1: float, qd2: float
