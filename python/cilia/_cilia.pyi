@@ -150,11 +150,8 @@ class Controller:
         kappa: float = 10.0,
         singular_threshold: float = 0.02,
         reference: Literal["tip", "curvature"] | None = None,
-<<<<<<< HEAD
-        adapt: bool | dict[str, Any] | None = None,
-=======
         tip_learning: float | None = None,
->>>>>>> main
+        adapt: bool | dict[str, Any] | None = None,
     ) -> None: ...
     def reset(self, t: float = 0.0, q: Any = None, qd: Any = None) -> None: ...
     def learn_tip(self, t: float, tip: Any) -> None: ...

@@ -12,7 +12,9 @@
 #![no_main]
 
 use cilia::integrate::{rk4_step, State};
-use cilia::{CiliumParams, Controller, PressureLaw, TipLoop, TipPath, TrackingController};
+use cilia::{
+    AdaptationConfig, CiliumParams, Controller, PressureLaw, TipLoop, TipPath, TrackingController,
+};
 use nalgebra::Vector2;
 
 /// Where the curvatures come from (camera pipeline, strain sensors...).
@@ -116,8 +118,12 @@ fn run() -> Option<f64> {
     plant.damping[0][0] *= 1.2;
 
     let path = TipLoop::design(model.length, 0.5).ok()?;
+    // The robust law with gains safe on a continuum cilium leaves a few percent of tracking
+    // error against 10–20% parameter errors; online adaptation of k/a and d/a removes it
+    // (it learns from the commanded pressure and the measured curvatures, allocation-free).
     let controller = TrackingController {
         law: PressureLaw::robust(&model),
+        adaptation: Some(AdaptationConfig::default()),
         ..TrackingController::paper(path, model)
     };
     let period = 1e-3; // 1 kHz control loop
