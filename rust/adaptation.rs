@@ -30,18 +30,18 @@
 //! whose errors enter the regressor, biases least squares towards zero ("errors in variables").
 //! Measured on the built-in model, stiffness ×1.3, robust law at 1 kHz through the external loop
 //! and its default estimator: the damping multipliers end at 0.97/0.94 (true 1) on the raw
-//! samples and 0.999/1.001 filtered; with 0.5% sensor noise, 0.87/0.99 raw and 0.98/0.98
+//! samples and 0.999/1.001 filtered; with 0.5% sensor noise, 0.72/0.78 raw and 0.97/0.98
 //! filtered. With the true state both are close: 0.9997/1.003 filtered (`D(F[q]) F[q̇]` is
 //! not exactly `F[D(q) q̇]`), 0.997/0.995 raw. At camera rates the estimate between frames is
 //! the estimator's model prediction, so the regression partly learns the estimator's own model
-//! back; the filter does not cure that (100 fps, one frame late: damping 0.88/0.52, stiffness
-//! 1.299/1.295).
+//! back; the filter does not cure that (100 fps, one frame late, 0.5% noise: damping
+//! 0.87/0.50, stiffness 1.297/1.295).
 //!
 //! The regression sees the command, not the pressure that acts: behind a valve lag `τ_v` the
 //! acting pressure is about `P − τ_v Ṗ`, which reads as extra damping. Measured (stiffness ×1.3,
 //! 1 kHz): a 10-ms lag gives damping multipliers 1.17/1.34 and a 30-ms lag 1.51/2.02 (true 1);
 //! the feed-forward then leads the valves with them, and tracking still improves (RMS tip
-//! error 11.6 µm without adaptation, 0.27 µm with, at 10 ms).
+//! error 95 µm without adaptation, 2.2 µm with, at 10 ms).
 //!
 //! Safeguards, each a setting of [`AdaptationConfig`]:
 //! - forgetting with a time constant (`λ = exp(−Δt/T)` per update), so the memory is the same

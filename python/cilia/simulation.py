@@ -324,7 +324,7 @@ class Controller:
         module documents the regression). A segment's valve at its limit freezes its update.
         The regression trusts ``q``: with camera-rate sensing the estimate between frames is
         the estimator's model prediction, and the damping multipliers come out low (measured
-        at 100 fps: 0.88 / 0.52 for a true 1); behind a valve lag the damping multipliers
+        at 100 fps: 0.87 / 0.50 for a true 1); behind a valve lag the damping multipliers
         also absorb the lag (10 ms: 1.17 / 1.34), which the feed-forward then compensates.
         The multipliers are in :attr:`adaptation`, in :attr:`last` and, for :func:`simulate`,
         in the result's ``stiffness_scale`` and ``damping_scale``. With the paper's law they
