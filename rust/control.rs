@@ -11,8 +11,15 @@
 //! [`PressureLaw::FeedforwardPid`] is the robust variant: the model's inverse dynamics along the
 //! *reference* (which has no such failure mode) plus per-segment PID feedback in pressure units,
 //! with conditional integration as anti-windup.
+//!
+//! Either law can adapt its model in the loop ([`TrackingController::adaptation`]): multipliers
+//! on the model's elastic and damping terms, learnt by recursive least squares from the
+//! applied pressure and the measured state ([`crate::adaptation`]), scale `K` and `D(q)` wherever
+//! the law uses them (the robust law's feed-forward along the reference, the paper's
+//! cancellation at the measured state).
 
-use crate::dynamics::{coriolis_from, damping_matrix, elastic_force, mass_matrix};
+use crate::adaptation::{AdaptationConfig, AdaptationError, AdaptationState, Multipliers};
+use crate::dynamics::{coriolis_from, mass_matrix};
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
 use crate::reference::{
@@ -34,6 +41,8 @@ pub struct ControlOutput {
     pub saturated: [bool; 2],
     /// The reference at this update (`None` for open-loop inputs).
     pub reference: Option<ReferenceSample>,
+    /// The model multipliers the law used, for adaptive controllers (`None` otherwise).
+    pub adaptation: Option<Multipliers>,
 }
 
 impl ControlOutput {
@@ -45,6 +54,7 @@ impl ControlOutput {
             unsaturated: pressure,
             saturated: [false; 2],
             reference: None,
+            adaptation: None,
         }
     }
 }
@@ -59,6 +69,8 @@ pub enum ControlError {
     Reference(ReferenceError),
     /// The pressure law produced a non-finite pressure.
     NonFinitePressure,
+    /// The adaptation's settings are invalid (reported when the controller starts).
+    Adaptation(AdaptationError),
 }
 
 impl fmt::Display for ControlError {
@@ -67,6 +79,7 @@ impl fmt::Display for ControlError {
             Self::NonFiniteMeasurement => write!(f, "non-finite measurement"),
             Self::Reference(e) => write!(f, "reference generator: {e}"),
             Self::NonFinitePressure => write!(f, "pressure law produced a non-finite pressure"),
+            Self::Adaptation(e) => write!(f, "{e}"),
         }
     }
 }
@@ -217,6 +230,8 @@ pub struct TrackingController<P: TipPath> {
     pub model: CiliumParams,
     /// Pressure law.
     pub law: PressureLaw,
+    /// Online adaptation of the model's `k_i/a_i` and `d_i/a_i` (`None`: the model as given).
+    pub adaptation: Option<AdaptationConfig>,
     /// Learning of the reference's curvature branch from measured tips
     /// ([`TrackingController::learn_tip`]); `None` for none (the paper).
     pub tip_learning: Option<TipLearning>,
@@ -233,6 +248,8 @@ pub struct TrackingState {
     /// valve was within its limits (for anti-windup). The last update's time is the
     /// reference's, `reference.t`.
     pub saturation_sign: [f64; 2],
+    /// The adaptation's memory (`None` when the controller does not adapt).
+    pub adaptation: Option<AdaptationState>,
     /// The branch correction learned from tips (zero without tip learning).
     pub correction: TipCorrection,
 }
@@ -245,6 +262,7 @@ impl<P: TipPath> TrackingController<P> {
             clik: ClikConfig::default(),
             model,
             law: PressureLaw::paper(),
+            adaptation: None,
             tip_learning: None,
         }
     }
@@ -287,11 +305,40 @@ impl<P: TipPath> TrackingController<P> {
         )
     }
 
-    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`.
+    /// Hook of `start`: a fresh adaptation memory, or the settings' error.
+    fn start_adaptation(&self) -> Result<Option<AdaptationState>, ControlError> {
+        self.adaptation
+            .map(|cfg| cfg.start())
+            .transpose()
+            .map_err(ControlError::Adaptation)
+    }
+
+    /// Hook of `update`: the adaptation memory after learning from the interval of `dt` that
+    /// ends now, pairing the command held over it with the state measured at its end. A
+    /// segment whose valve was saturated over the interval is not updated.
+    #[inline]
+    fn adapt(
+        &self,
+        state: &TrackingState,
+        dt: f64,
+        q: &Vector2<f64>,
+        qd: &Vector2<f64>,
+    ) -> Option<AdaptationState> {
+        let (Some(cfg), Some(mut memory)) = (&self.adaptation, state.adaptation) else {
+            return state.adaptation;
+        };
+        let frozen = state.saturation_sign.map(|s| s != 0.0);
+        cfg.learn(&self.model, &mut memory, q, qd, dt, frozen);
+        Some(memory)
+    }
+
+    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`, with the model's
+    /// elastic and damping terms scaled by `scale`.
     #[inline]
     fn law_pressure(
         &self,
         state: &TrackingState,
+        scale: &Multipliers,
         dt: f64,
         r: &ReferenceSample,
         q: &Vector2<f64>,
@@ -304,8 +351,7 @@ impl<P: TipPath> TrackingController<P> {
                 let mass = mass_matrix(m, q);
                 let v = r.qdd + (r.qd - qd) * kd + e * kp;
                 let tau = coriolis_from(&mass, qd) * qd
-                    + elastic_force(m, q)
-                    + damping_matrix(m, q) * qd
+                    + scale.elastic_and_damping(m, q, qd)
                     + mass.gravity
                     + mass.m * v;
                 (divide_by_area(m, &tau), state.integral)
@@ -314,8 +360,7 @@ impl<P: TipPath> TrackingController<P> {
                 let mass = mass_matrix(m, &r.q);
                 let tau = mass.m * r.qdd
                     + coriolis_from(&mass, &r.qd) * r.qd
-                    + elastic_force(m, &r.q)
-                    + damping_matrix(m, &r.q) * r.qd
+                    + scale.elastic_and_damping(m, &r.q, &r.qd)
                     + mass.gravity;
                 let mut integral = state.integral;
                 for i in 0..2 {
@@ -370,6 +415,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             reference,
             integral: Vector2::zeros(),
             saturation_sign: [0.0; 2],
+            adaptation: self.start_adaptation()?,
             correction: TipCorrection::default(),
         })
     }
@@ -410,7 +456,9 @@ impl<P: TipPath> Controller for TrackingController<P> {
             )?,
         };
         let dt = t - state.reference.t;
-        let (unsaturated, integral) = self.law_pressure(state, dt, &r, q, qd);
+        let adaptation = self.adapt(state, dt, q, qd);
+        let scale = adaptation.map_or(Multipliers::NOMINAL, |a| a.multipliers());
+        let (unsaturated, integral) = self.law_pressure(state, &scale, dt, &r, q, qd);
         if !finite2(&unsaturated) {
             return Err(ControlError::NonFinitePressure);
         }
@@ -418,6 +466,10 @@ impl<P: TipPath> Controller for TrackingController<P> {
         // Commit the new memory only once everything succeeded.
         state.reference = reference;
         state.integral = integral;
+        state.adaptation = adaptation.map(|a| AdaptationState {
+            command: Some(pressure),
+            ..a
+        });
         for i in 0..2 {
             state.saturation_sign[i] = if unsaturated[i] > pressure[i] {
                 1.0
@@ -432,6 +484,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
             unsaturated,
             saturated,
             reference: Some(r),
+            adaptation: adaptation.map(|_| scale),
         })
     }
 }

@@ -46,6 +46,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod adaptation;
 pub mod branch;
 pub mod control;
 pub mod drag;
@@ -71,6 +72,7 @@ pub mod trajectory;
 #[cfg(feature = "python")]
 mod python;
 
+pub use adaptation::{AdaptationConfig, AdaptationError, Multipliers};
 pub use control::{
     ControlError, ControlOutput, Controller, PressureLaw, TrackingController, TrackingState,
 };

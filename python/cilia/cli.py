@@ -200,6 +200,11 @@ def track(
         help="Controller timing; auto = continuous for the paper's law, sampled otherwise.",
     ),
     control_rate: float = typer.Option(1000.0, help="Sampled controller rate (Hz)."),
+    adapt: bool = typer.Option(
+        False,
+        "--adapt/--no-adapt",
+        help="Adapt the model's k/a and d/a online (recursive least squares; default settings).",
+    ),
     cycles: float = typer.Option(5.0, help="Number of beats to simulate."),
     output: Path = typer.Option(Path("cilia-track"), "--output", "-o", help="Output folder."),
     config: Path | None = typer.Option(
@@ -247,14 +252,23 @@ def track(
             )
         steps = max(1, round(1.0 / control_rate / dt))
         control_period = steps * dt
-    controller = cilia.Controller(ctl_model, path, law.value, control_period=control_period or 1e-3)
+    controller = cilia.Controller(
+        ctl_model, path, law.value, control_period=control_period or 1e-3, adapt=adapt
+    )
     # Start at rest where the loop starts (its curvatures at phase 0).
     start = [*path.start_curvature, 0.0, 0.0]
     _run(
         output,
         fmt,
-        f"Closed loop ({law.value} law, {mode}), {frequency} cycle/s, area x{area_scale}",
-        {"frequency": frequency, "area_scale": area_scale, "law": law.value, "timing": mode},
+        f"Closed loop ({law.value} law{', adaptive' if adapt else ''}, {mode}), {frequency} "
+        f"cycle/s, area x{area_scale}",
+        {
+            "frequency": frequency,
+            "area_scale": area_scale,
+            "law": law.value,
+            "timing": mode,
+            "adapt": adapt,
+        },
         path,
         plant=plant,
         duration=cycles / frequency,
