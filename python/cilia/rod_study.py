@@ -42,12 +42,12 @@ class RodStudySettings:
 
     geometry: CiliumGeometry = field(default_factory=CiliumGeometry)
     elements: tuple[int, int] = (12, 20)
-    inertia_scale: float = 4.0
+    inertia_scale: float = 16.0
     identification_period: float = 2.0
     identification_cycles: int = 3
     open_loop_period: float = 8.0
     frequencies: tuple[float, ...] = (0.1, 0.5, 1.0)
-    cycles: tuple[int, ...] = (2, 4, 5)
+    cycles: tuple[float, ...] = (1.25, 4, 5)
     camera_fps: float = 100.0
     camera_noise: float = 0.005
     slow_camera_fps: float = 25.0
@@ -135,7 +135,7 @@ class RodStudy:
 
 def _per_cycle(result: Any, period: float, area: float, size: float):
     areas, rms = [], []
-    cycles = round(result.time[-1] / period)
+    cycles = math.floor(result.time[-1] / period + 1e-9)
     for c in range(cycles):
         sel = (result.time >= c * period - 1e-9) & (result.time <= (c + 1) * period + 1e-9)
         x, y = result.tip[sel, 0], result.tip[sel, 1]
@@ -224,7 +224,7 @@ def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> Rod
         "frequency": 1.0 / s.identification_period, "sensing_name": "100 fps",
     }  # fmt: skip
     open_job = {
-        "kind": "open", "settings": s, "period": s.open_loop_period, "cycles": 1,
+        "kind": "open", "settings": s, "period": s.open_loop_period, "cycles": 2,
         "label": "open loop (paper's trapezoid)", "frequency": 1.0 / s.open_loop_period,
         "sensing_name": "every ms",
     }  # fmt: skip
@@ -304,7 +304,8 @@ def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> Rod
             }
         )
     for f in s.frequencies:
-        if abs(1.0 / f - s.open_loop_period) > 1e-9:
+        # The paper's open loop (its 8-s period) stands for the slow frequencies.
+        if 1.0 / f < 0.5 * s.open_loop_period:
             jobs.append(
                 {
                     "kind": "open",

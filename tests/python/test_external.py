@@ -18,10 +18,11 @@ def start(params):
 
 
 def test_model_plant_loop_equals_the_built_in_simulator(params, start):
+    # Tip learning off: the external loop feeds it tips, the built-in simulator does not.
     path = cilia.TipLoop.design(params.length, 0.5)
     ext = cilia.simulate_external(
         ModelPlant(params, dt=5e-5, x0=start),
-        cilia.Controller(params, path, "robust"),
+        cilia.Controller(params, path, "robust", tip_learning=0.0),
         duration=0.5,
         control_period=1e-3,
         estimator=cilia.Estimator(params, position_gain=1.0),
@@ -29,7 +30,7 @@ def test_model_plant_loop_equals_the_built_in_simulator(params, start):
     built_in = cilia.simulate(
         params,
         duration=0.5,
-        controller=cilia.Controller(params, path, "robust"),
+        controller=cilia.Controller(params, path, "robust", tip_learning=0.0),
         control_period=1e-3,
         record_period=1e-3,
         x0=start,
@@ -236,7 +237,7 @@ def test_valve_lag_in_the_loop_matches_the_built_in_simulator(params, start):
     tau = 0.02
     ext = cilia.simulate_external(
         ModelPlant(params, x0=start),
-        cilia.Controller(params, path, "robust"),
+        cilia.Controller(params, path, "robust", tip_learning=0.0),
         duration=1.0,
         control_period=1e-3,
         valve_time_constant=tau,
@@ -245,7 +246,7 @@ def test_valve_lag_in_the_loop_matches_the_built_in_simulator(params, start):
     built_in = cilia.simulate(
         params,
         duration=1.0,
-        controller=cilia.Controller(params, path, "robust"),
+        controller=cilia.Controller(params, path, "robust", tip_learning=0.0),
         control_period=1e-3,
         record_period=1e-3,
         valve_time_constant=tau,
