@@ -139,32 +139,46 @@ fn real_loop(c: &mut Criterion) {
             })
         },
     );
+    // One learning step itself (the controller skips it while saturated or converging).
+    let learning = TipLearning::default();
+    let mut correction = cilia::tip_learning::TipCorrection::default();
+    let range = Vector2::new(640.0, 380.0);
+    let mut tl = 0.0;
     c.bench_function("tip learning: one measured tip", |b| {
         b.iter(|| {
-            t += 1e-3;
-            controller.learn_tip(
-                &mut memory,
-                black_box(t),
+            tl += 1e-3;
+            learning.learn(
+                &mut correction,
+                &path,
+                &p.length,
+                &range,
+                black_box(tl),
                 black_box(&Vector2::new(1e-3, 7e-3)),
             )
         })
     });
     let estimator = Estimator::new(p);
-    let mut est = estimator.start(0.0, &q0, &Vector2::zeros()).unwrap();
+    // A command held on: the prediction settles at its static curvature (with no input it
+    // would decay into subnormal numbers over the benchmark's millions of updates).
+    let hold = Vector2::new(60e3, 70e3);
+    let mut est = estimator.start(0.0, &q0, &hold).unwrap();
+    // Times advance by 2^-10 s (~1 ms): exact in binary, so every interval is one prediction
+    // step however far the benchmark runs.
+    let h = 1.0 / 1024.0;
     let mut te = 0.0;
     c.bench_function("estimator update (prediction only)", |b| {
         b.iter(|| {
-            te += 1e-3;
-            estimator.update(&mut est, black_box(te), None)
+            te += h;
+            estimator.update(&mut est, black_box(te), None).unwrap()
         })
     });
     let mut k = 0usize;
     c.bench_function("estimator update (a 10-ms-old frame every 10th)", |b| {
         b.iter(|| {
-            te += 1e-3;
+            te += h;
             k += 1;
-            let m = (k % 10 == 0).then_some((te - 0.01, q0));
-            estimator.update(&mut est, black_box(te), m)
+            let m = (k % 10 == 0).then_some((te - 10.0 * h, q0));
+            estimator.update(&mut est, black_box(te), m).unwrap()
         })
     });
 }

@@ -249,7 +249,8 @@ impl Estimator {
         if span <= 0.0 {
             return Ok(*q);
         }
-        let steps_f = libm::ceil(span / self.max_step);
+        // A hair of tolerance: a 1-ms interval computed from large times is 1 ms ± 1 ulp.
+        let steps_f = libm::ceil(span / self.max_step - 1e-9);
         if steps_f.is_nan() || steps_f > MAX_SUBSTEPS as f64 {
             return Err(EstimatorError::IntervalTooLong);
         }
@@ -298,6 +299,41 @@ impl Estimator {
                 return Err(EstimatorError::MeasurementFromFuture);
             }
         }
+        if measurement.is_none() {
+            // Prediction only (most updates at camera rate): nothing recorded is rewritten, so
+            // compute first and commit in place, without copying the history.
+            let (q, valve) = if t > state.now {
+                let span = t - state.now;
+                let q = self.predict(&state.q, &state.valve, &state.command, &state.bias, span)?;
+                (q, self.valve_at(&state.valve, &state.command, span))
+            } else {
+                (state.q, state.valve)
+            };
+            let qd = self.rate(&q, &valve, &state.bias);
+            if !finite2(&qd) {
+                return Err(EstimatorError::NonFiniteEstimate);
+            }
+            if t > state.now {
+                let entry = Entry {
+                    t: state.now,
+                    q: state.q,
+                    valve: state.valve,
+                    command: state.command,
+                };
+                state.push(entry);
+                state.q = q;
+                state.valve = valve;
+                state.now = t;
+            }
+            return Ok(Estimate {
+                q,
+                qd,
+                bias: state.bias,
+                pressure: valve,
+                innovation: None,
+            });
+        }
+        // A measurement rewrites the recorded past: work on a copy, commit on success.
         let mut s = *state;
         if t > s.now {
             let span = t - s.now;

@@ -18,3 +18,19 @@ def test_quickstart_runs_and_its_comments_are_true(capsys):
     assert run.metrics.area_ratio == pytest.approx(1.0, abs=1e-3)
     assert run.metrics.tracking_rms < 1e-6
     assert open_loop.metrics.swept_area / loop.area == pytest.approx(0.16, abs=0.01)
+
+
+def test_rod_example_runs_and_its_comment_is_true():
+    # The README's second example: identify a model on the Cosserat rod, design the loop inside
+    # its reach, close the loop through a 100-fps camera (about 30 s).
+    import os
+
+    if os.environ.get("CILIA_REQUIRE_EXTRAS") != "1":
+        pytest.importorskip("elastica")
+    code = re.findall(r"```python\n(.*?)```", README.read_text("utf-8"), re.S)[1]
+    namespace: dict = {}
+    exec(compile(code, "README rod example", "exec"), namespace)
+    run = namespace["run"]
+    assert run.metrics.area_ratio == pytest.approx(1.04, abs=0.03)
+    assert run.metrics.tracking_rms < 5e-5
+    assert max(run.metrics.saturation_fraction) < 0.1
