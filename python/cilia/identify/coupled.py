@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cilia import _cilia
-from cilia.identify.data import Array, IdentificationData, _enough
+from cilia.identify.data import Array, IdentificationData, _enough, _require_excitation
 from cilia.identify.regression import _dynamic_forces
 from cilia.identify.report import IdentificationWarning
 from cilia.identify.validation import Validation, validate
@@ -122,12 +122,7 @@ def identify_coupled(
     if not isinstance(prior, CiliumParams):
         raise ValueError("prior must be a cilia.CiliumParams")
     _enough(data.rows)
-    for i in range(2):
-        if np.ptp(data.pressure[:, i]) == 0.0:
-            raise ValueError(
-                f"the pressure of segment {i + 1} is constant ({data.pressure[0, i]:g} Pa): "
-                "with no excitation k and d cannot be told apart; drive the valves"
-            )
+    _require_excitation(data)
     inertia, gravity = _dynamic_forces(prior, data)
     delta = inertia + gravity
     unit = Cilium(prior.replace(damping_model="full_drag", drag_coefficient=1.0))

@@ -239,6 +239,16 @@ class IdentificationData:
 _MIN_ROWS = 16
 
 
+def _require_excitation(data: IdentificationData) -> None:
+    """Refuses data whose pressure never changes on a segment: k and d cannot be told apart."""
+    for i in range(2):
+        if np.ptp(data.pressure[:, i]) == 0.0:
+            raise ValueError(
+                f"the pressure of segment {i + 1} is constant ({data.pressure[0, i]:g} Pa): "
+                "with no excitation k and d cannot be told apart; drive the valves"
+            )
+
+
 def _enough(count: int) -> None:
     if count < _MIN_ROWS:
         raise ValueError(f"need at least {_MIN_ROWS} measured samples, got {count}")

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cilia.identify.data import Array, IdentificationData, _enough
+from cilia.identify.data import Array, IdentificationData, _enough, _require_excitation
 from cilia.identify.refinement import _refine
 from cilia.identify.regression import (
     _SEGMENT_PARAMETERS,
@@ -119,12 +119,7 @@ def identify(
     rows = data.rows
     _enough(rows)
     w = _weights(weights, rows)
-    for i in range(2):
-        if np.ptp(data.pressure[:, i]) == 0.0:
-            raise ValueError(
-                f"the pressure of segment {i + 1} is constant ({data.pressure[0, i]:g} Pa): "
-                "with no excitation k and d cannot be told apart; drive the valves"
-            )
+    _require_excitation(data)
     inertia, gravity = _dynamic_forces(prior, data)
     delta = inertia + gravity
     blocks, sources = _blocks(data, prior, delta, formulation, fixed_values, estimate_scale)
