@@ -134,16 +134,11 @@ class RodStudy:
 
 
 def _per_cycle(result: Any, period: float, area: float, size: float):
-    areas, rms = [], []
-    cycles = math.floor(result.time[-1] / period + 1e-9)
-    for c in range(cycles):
-        sel = (result.time >= c * period - 1e-9) & (result.time <= (c + 1) * period + 1e-9)
-        x, y = result.tip[sel, 0], result.tip[sel, 1]
-        areas.append(0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) / area)
-        if result.tip_ref is not None:
-            e = np.linalg.norm(result.tip[sel] - result.tip_ref[sel], axis=1)
-            rms.append(float(np.sqrt(np.mean(e**2))) / size)
-    return tuple(areas), tuple(rms)
+    """Swept-area fraction and RMS tip error (fraction of the loop's size) of each cycle."""
+    cycles = result.cycle_metrics(period)
+    areas = tuple(m.swept_area / area for m in cycles)
+    rms = tuple((m.tracking_rms or math.nan) / size for m in cycles)
+    return areas, rms
 
 
 def _run(job: dict[str, Any]) -> RodRun:
