@@ -115,6 +115,9 @@ def test_streaming_keeps_memory_constant(tmp_path):
 
 _INTERRUPT = """
 import os, signal, sys, threading, time, cilia
+# A process started in the background by a shell without job control inherits SIGINT ignored;
+# Ctrl-C's handler is what is tested, so install it whatever the parent did.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 p = cilia.CiliumParams.default()
 threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
 start = time.monotonic()
@@ -151,6 +154,7 @@ def test_an_external_plant_in_c_is_interruptible(params, loop):
     code = textwrap.dedent(
         """
         import os, signal, threading, cilia
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # whatever the parent did
         p = cilia.CiliumParams.default()
         loop = cilia.TipLoop.design(p.length, 0.5)
         class Plant:  # builtin callables only: Python never runs its signal check in here
