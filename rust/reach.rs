@@ -83,14 +83,20 @@ pub fn largest_area_ratio(model: &CiliumParams, path: &TipLoop, margin: f64, upp
             .and_then(|p| loop_pressure(model, &p))
             .is_some_and(|lp| lp.within(model, margin))
     };
-    if fits(upper) {
-        return upper;
+    largest_fitting(fits, 1e-4 * upper, upper, 1e-3 * upper).unwrap_or(0.0)
+}
+
+/// The largest `x` in `[low, high]` with `fits(x)`, by bisection to `tolerance`, assuming
+/// `fits` holds below some threshold and fails above it; `None` when even `low` fails.
+fn largest_fitting(fits: impl Fn(f64) -> bool, low: f64, high: f64, tolerance: f64) -> Option<f64> {
+    if fits(high) {
+        return Some(high);
     }
-    if !fits(1e-4 * upper) {
-        return 0.0;
+    if !fits(low) {
+        return None;
     }
-    let (mut lo, mut hi) = (1e-4 * upper, upper);
-    while hi - lo > 1e-3 * hi {
+    let (mut lo, mut hi) = (low, high);
+    while hi - lo > tolerance {
         let mid = 0.5 * (lo + hi);
         if fits(mid) {
             lo = mid;
@@ -98,7 +104,7 @@ pub fn largest_area_ratio(model: &CiliumParams, path: &TipLoop, margin: f64, upp
             hi = mid;
         }
     }
-    lo
+    Some(lo)
 }
 
 /// The default beat shape (DESIGN.md §9; [`TipLoop::design`]) fitted inside `model`'s reach.
@@ -151,25 +157,13 @@ pub fn design_loop(
             .and_then(|p| loop_pressure(model, &p))
             .is_some_and(|lp| lp.within(model, margin))
     };
-    let full = shape(1.0)?;
-    if fits(1.0) {
-        return Ok(full);
-    }
-    let (mut lo, mut hi) = (0.0, 1.0);
-    while hi - lo > 1e-4 {
-        let mid = 0.5 * (lo + hi);
-        if fits(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    if lo < 0.05 {
-        return Err(LoopError {
+    shape(1.0)?; // an invalid shape is reported as such, not as out of reach
+    match largest_fitting(fits, 0.05, 1.0, 1e-4) {
+        Some(s) => shape(s),
+        None => Err(LoopError {
             field: "frequency",
             requirement: "low enough that the valves can drive a loop of useful size \
                           (the damping pressure exceeds their range)",
-        });
+        }),
     }
-    shape(lo)
 }

@@ -34,6 +34,14 @@ def positive(value: Any, name: str, unit: str = "s") -> float:
     return v
 
 
+def non_negative(value: Any, name: str, unit: str = "s") -> float:
+    """A finite number >= 0."""
+    v = number(value, name, finite=False)
+    if not (math.isfinite(v) and v >= 0.0):
+        raise ValueError(f"{name} must be finite and >= 0 ({unit}), got {v}")
+    return v
+
+
 def numbers_of(value: Any, count: int, name: str, what: str = "numbers") -> tuple[float, ...]:
     """Exactly ``count`` finite real numbers from a sequence or array."""
     if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):

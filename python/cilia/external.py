@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cilia import _cilia
+from cilia import _check, _cilia
 from cilia._cilia import SimulationError
 from cilia.params import CiliumParams
 from cilia.plants.protocol import Measurement, as_measurement
@@ -41,19 +41,9 @@ __all__ = ["Estimator", "Sensing", "simulate_external"]
 Array = NDArray[np.float64]
 
 
-def _number(value: Any, name: str, unit: str, *, low: float = 0.0, strict: bool = True) -> float:
-    if isinstance(value, (bool, complex, str, bytes)) or value is None:
-        raise ValueError(f"{name} must be a number ({unit}), got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number ({unit}), got {value!r}") from None
-    ok = math.isfinite(v) and (v > low if strict else v >= low)
-    if not ok:
-        raise ValueError(
-            f"{name} must be finite and {'>' if strict else '>='} {low} ({unit}), got {v}"
-        )
-    return v
+def _number(value: Any, name: str, unit: str, *, strict: bool = True) -> float:
+    """A finite number > 0 (``strict``) or >= 0, named in the error (see :mod:`cilia._check`)."""
+    return _check.positive(value, name, unit) if strict else _check.non_negative(value, name, unit)
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from cilia import _check
 from cilia.params import CiliumParams
 
 __all__ = ["GainDesign", "SegmentDesign", "design_gains", "loop_margins"]
@@ -252,12 +253,9 @@ def design_gains(
     -------
     GainDesign
     """
-    for name, value, low in (("control_period", control_period, 0.0),):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
-            raise ValueError(f"{name} must be finite and > 0 (s), got {value!r}")
-    if not (isinstance(delay, (int, float)) and math.isfinite(delay) and delay >= 0):
-        raise ValueError(f"delay must be finite and >= 0 (s), got {delay!r}")
-    if not (isinstance(feedthrough, (int, float)) and 0.0 <= feedthrough <= 1.0):
+    control_period = _check.positive(control_period, "control_period")
+    delay = _check.non_negative(delay, "delay")
+    if not 0.0 <= _check.number(feedthrough, "feedthrough") <= 1.0:
         raise ValueError(f"feedthrough must be in [0, 1], got {feedthrough!r}")
     centre = _centre(model) if centre is None else centre
     taus = _time_constants(model, centre)

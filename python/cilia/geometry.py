@@ -18,6 +18,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from cilia import _check
+
 __all__ = ["CiliumGeometry"]
 
 Pair = tuple[float, float]
@@ -39,18 +41,6 @@ def _pair(name: str, value: Any, *, positive: bool = True, unit: str = "") -> Pa
     if positive and not all(v > 0 for v in items):
         raise ValueError(f"{name} must be > 0{unit}, got {items}")
     return (items[0], items[1])
-
-
-def _positive(name: str, value: Any, unit: str) -> float:
-    if isinstance(value, (bool, complex, str, bytes)):
-        raise ValueError(f"{name} must be a number > 0 ({unit}), got {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0 ({unit}), got {value!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0 ({unit}), got {v}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -107,18 +97,18 @@ class CiliumGeometry:
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         set_(self, "length", _pair("length", self.length, unit=" (m)"))
-        set_(self, "radius", _positive("radius", self.radius, "m"))
+        set_(self, "radius", _check.positive(self.radius, "radius", "m"))
         if self.radius > 0.25 * min(self.length):
             raise ValueError(
                 f"radius must be at most a quarter of the shorter segment "
                 f"({0.25 * min(self.length):.3g} m) for a slender cilium, got {self.radius}"
             )
         set_(self, "youngs_modulus", _pair("youngs_modulus", self.youngs_modulus, unit=" (Pa)"))
-        set_(self, "wall_modulus", _positive("wall_modulus", self.wall_modulus, "Pa"))
+        set_(self, "wall_modulus", _check.positive(self.wall_modulus, "wall_modulus", "Pa"))
         set_(self, "area_moment", _pair("area_moment", self.area_moment, unit=" (m^3)"))
         for name in ("body_density", "fluid_density"):
-            set_(self, name, _positive(name, getattr(self, name), "kg/m^3"))
-        set_(self, "viscosity", _positive("viscosity", self.viscosity, "Pa s"))
+            set_(self, name, _check.positive(getattr(self, name), name, "kg/m^3"))
+        set_(self, "viscosity", _check.positive(self.viscosity, "viscosity", "Pa s"))
         set_(self, "pressure_min", _pair("pressure_min", self.pressure_min, positive=False))
         set_(self, "pressure_max", _pair("pressure_max", self.pressure_max, positive=False))
         if not all(hi > lo for lo, hi in zip(self.pressure_min, self.pressure_max, strict=True)):

@@ -76,6 +76,26 @@ fn curve(mean: [f64; 2], cos: Vec<[f64; 2]>, sin: Vec<[f64; 2]>) -> PyResult<Fou
     Ok(c)
 }
 
+type Columns<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+/// Three `(T, 2)` arrays (a value and its two derivatives) from `T` samples.
+fn three_columns<'py, S>(
+    py: Python<'py>,
+    samples: &[S],
+    parts: impl Fn(&S) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>),
+) -> Columns<'py> {
+    let rows: Vec<_> = samples.iter().map(parts).collect();
+    let n = rows.len();
+    let a = Array2::from_shape_fn((n, 2), |(i, j)| rows[i].0[j]);
+    let b = Array2::from_shape_fn((n, 2), |(i, j)| rows[i].1[j]);
+    let c = Array2::from_shape_fn((n, 2), |(i, j)| rows[i].2[j]);
+    (a.into_pyarray(py), b.into_pyarray(py), c.into_pyarray(py))
+}
+
 fn wrap(r: Result<TipLoop, crate::trajectory::LoopError>) -> PyResult<PyTipLoop> {
     r.map(PyTipLoop::new)
         .map_err(|e| value_error(e.to_string()))
@@ -204,31 +224,18 @@ impl PyTipLoop {
 
     /// Curvatures of the loop's branch `(q_b, q_b', q_b'')` at times `t`, each `(T, 2)`; raises
     /// when the loop has none (a Cartesian loop before `with_branch`).
-    #[allow(clippy::type_complexity)]
     fn branch<'py>(
         &self,
         py: Python<'py>,
         t: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-    )> {
+    ) -> PyResult<Columns<'py>> {
         let t = finite_vector(&t, "t")?;
         let s: Vec<_> = t
             .iter()
             .map(|&t| self.inner.curvature(t))
             .collect::<Option<_>>()
             .ok_or_else(|| value_error("the loop has no curvature branch: call with_branch"))?;
-        let n = s.len();
-        let q = Array2::from_shape_fn((n, 2), |(i, j)| s[i].q[j]);
-        let qd = Array2::from_shape_fn((n, 2), |(i, j)| s[i].qd[j]);
-        let qdd = Array2::from_shape_fn((n, 2), |(i, j)| s[i].qdd[j]);
-        Ok((
-            q.into_pyarray(py),
-            qd.into_pyarray(py),
-            qdd.into_pyarray(py),
-        ))
+        Ok(three_columns(py, &s, |b| (b.q, b.qd, b.qdd)))
     }
 
     /// Curvatures `(q1, q2)` (1/m) where the loop starts (its branch at `t = 0`), or `None`
@@ -245,27 +252,16 @@ impl PyTipLoop {
     }
 
     /// `(x̄, x̄', x̄'')` at times `t`, each `(T, 2)`.
-    #[allow(clippy::type_complexity)]
     fn sample<'py>(
         &self,
         py: Python<'py>,
         t: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-        Bound<'py, PyArray2<f64>>,
-    )> {
+    ) -> PyResult<Columns<'py>> {
         let t = finite_vector(&t, "t")?;
         let s: Vec<_> = t.iter().map(|&t| self.inner.sample(t)).collect();
-        let n = s.len();
-        let pos = Array2::from_shape_fn((n, 2), |(i, j)| s[i].position[j]);
-        let vel = Array2::from_shape_fn((n, 2), |(i, j)| s[i].velocity[j]);
-        let acc = Array2::from_shape_fn((n, 2), |(i, j)| s[i].acceleration[j]);
-        Ok((
-            pos.into_pyarray(py),
-            vel.into_pyarray(py),
-            acc.into_pyarray(py),
-        ))
+        Ok(three_columns(py, &s, |p| {
+            (p.position, p.velocity, p.acceleration)
+        }))
     }
 
     /// `n` points evenly spaced in phase over one cycle, `(n, 2)` (for plots).
