@@ -16,7 +16,14 @@
 //! on the model's elastic and damping terms, learnt by recursive least squares from the
 //! applied pressure and the measured state ([`crate::adaptation`]), scale `K` and `D(q)` wherever
 //! the law uses them (the robust law's feed-forward along the reference, the paper's
-//! cancellation at the measured state).
+//! cancellation at the measured state). The robust law's feedback gains are in pressure units,
+//! designed as a loop gain times the model's static gain `k_i/a_i` (`cilia.gains`); an adaptive
+//! robust law multiplies them by the learnt stiffness multiplier `s_k,i`, so that the loop gain
+//! stays the designed one as `k_i/a_i` is learnt. Without it a model 30% too stiff keeps gains
+//! 30% too high, beyond a continuum cilium's margin for its unmodelled fast response: measured
+//! on the Cosserat rod at 1 cycle/s, segment 2's valve then chatters at its limit 13–17% of the
+//! time and the swept area falls to 34–74% although the multipliers have converged (0.77, the
+//! true 1/1.3); scheduled, the loop is within 4% of the area from the fifth cycle.
 
 use crate::adaptation::{AdaptationConfig, AdaptationError, AdaptationState, Multipliers};
 use crate::dynamics::{coriolis_from, mass_matrix};
@@ -168,6 +175,8 @@ pub enum PressureLaw {
         kd: f64,
     },
     /// Inverse dynamics of the model along the reference plus PID on `q̄ − q` in pressure units.
+    /// The gains are for the model as given; an adaptive controller multiplies segment `i`'s by
+    /// its learnt stiffness multiplier `s_k,i` (module notes).
     FeedforwardPid {
         /// Proportional gain per segment (Pa per 1/m).
         kp: [f64; 2],
@@ -374,7 +383,9 @@ impl<P: TipPath> TrackingController<P> {
                 let ed = r.qd - qd;
                 let mut p = divide_by_area(m, &tau);
                 for i in 0..2 {
-                    p[i] += kp[i] * e[i] + ki[i] * integral[i] + kd[i] * ed[i];
+                    // Gains scheduled on the learnt k_i/a_i (module notes); 1 without adaptation.
+                    let feedback = kp[i] * e[i] + ki[i] * integral[i] + kd[i] * ed[i];
+                    p[i] += scale.stiffness[i] * feedback;
                 }
                 (p, integral)
             }

@@ -337,7 +337,9 @@ fn the_filtered_regression_recovers_the_multipliers_of_a_synthetic_beat() {
 #[test]
 fn the_multipliers_scale_both_laws_like_a_rescaled_model() {
     // A controller on the nominal model whose multipliers are held at (1.3, 0.8) (no update
-    // is excited enough) commands what an unadapted controller on the rescaled model does.
+    // is excited enough) commands what an unadapted controller on the rescaled model does,
+    // with the robust law's gains designed for the rescaled model (loop gain × k/a: the
+    // adaptive law schedules its gains on the learnt stiffness).
     let model = CiliumParams::nominal();
     let mut rescaled = model;
     for i in 0..2 {
@@ -351,14 +353,18 @@ fn the_multipliers_scale_both_laws_like_a_rescaled_model() {
         min_excitation: 1e300,
         ..AdaptationConfig::default()
     };
-    for law in [PressureLaw::paper(), PressureLaw::robust(&model)] {
+    let laws = [
+        (PressureLaw::paper(), PressureLaw::paper()),
+        (PressureLaw::robust(&model), PressureLaw::robust(&rescaled)),
+    ];
+    for (law, rescaled_law) in laws {
         let adaptive = TrackingController {
             law,
             adaptation: Some(held),
             ..TrackingController::paper(path, model)
         };
         let reference = TrackingController {
-            law,
+            law: rescaled_law,
             ..TrackingController::paper(path, rescaled)
         };
         let (q, qd) = (Vector2::new(420.0, 170.0), Vector2::new(-30.0, 12.0));

@@ -322,6 +322,9 @@ class Controller:
         law uses them; recursive least squares learns them from the pressure held over each
         control interval and the state measured at its end (the Rust core's ``adaptation``
         module documents the regression). A segment's valve at its limit freezes its update.
+        The robust law's feedback gains follow the learnt stiffness multiplier (its loop
+        gain is relative to ``k/a``), so a model 30% too stiff does not keep gains 30% too
+        high: on the Cosserat rod at 1 cycle/s that alone made the valve chatter at its limit.
         The regression trusts ``q``: with camera-rate sensing the estimate between frames is
         the estimator's model prediction, and the damping multipliers come out low (measured
         at 100 fps: 0.87 / 0.50 for a true 1); behind a valve lag the damping multipliers

@@ -201,3 +201,36 @@ def test_the_robust_law_tracks_the_rod_and_the_inertia_speed_up_does_not_change_
     assert 0.95 <= area1 <= 1.15, area1
     assert rms1 < 0.05, rms1
     assert sat1 < 0.1, sat1
+
+
+def test_adaptation_recovers_the_loop_on_the_rod_from_a_model_30_percent_too_stiff(rod_model):
+    # The issue's case, on the rod itself: the controller's model is the identified one with its
+    # stiffness 30% too high. Unadapted, its feed-forward asks segment 2's valve for more than it
+    # gives and its gains (loop gain x k/a) are 30% high: the loop falls short. Adaptive, the
+    # multipliers learn 1/1.3 and the gains follow them: every beat after the first (which
+    # starts from the straight rod) sweeps >= 95% of the area, beat for beat what the adaptive
+    # law does from the right stiffness (whose beats settle from ~1.17 as tip learning works).
+    loop = cilia.TipLoop.design(rod_model, 1.0)
+    size = 2 * math.sqrt(loop.area / math.pi)
+    outcome = {}
+    for name, stiffness, adapt in (("wrong", 1.3, True), ("right", 1.0, True), ("fixed", 1.3, False)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the wrong model thinks the loop is out of reach
+            ctl = cilia.Controller(
+                rod_model.scaled(stiffness=(stiffness, stiffness)), loop, "robust",
+                adapt=adapt, check_reach=False,
+            )  # fmt: skip
+        rod = RodCilium(elements=(8, 12), inertia_scale=16.0)
+        run = cilia.simulate_external(rod, ctl, duration=5.0, control_period=1e-3)
+        outcome[name] = (run, run.cycle_metrics(loop.period))
+    run, cycles = outcome["wrong"]
+    areas = np.array([c.swept_area / loop.area for c in cycles])
+    right = np.array([c.swept_area / loop.area for c in outcome["right"][1]])
+    assert len(areas) == 5
+    assert areas[1:].min() >= 0.95, areas
+    np.testing.assert_allclose(areas[1:], right[1:], atol=0.03)
+    assert cycles[-1].tracking_rms / size < 0.05
+    assert max(cycles[-1].saturation_fraction) < 0.01
+    np.testing.assert_allclose(run.stiffness_scale[-1], 1 / 1.3, rtol=0.03)
+    last = outcome["fixed"][1][-1]
+    assert last.swept_area / loop.area < 0.95 or max(last.saturation_fraction) > 0.1
