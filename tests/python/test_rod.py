@@ -213,7 +213,8 @@ def test_adaptation_recovers_the_loop_on_the_rod_from_a_model_30_percent_too_sti
     loop = cilia.TipLoop.design(rod_model, 1.0)
     size = 2 * math.sqrt(loop.area / math.pi)
     outcome = {}
-    for name, stiffness, adapt in (("wrong", 1.3, True), ("right", 1.0, True), ("fixed", 1.3, False)):
+    cases = (("wrong", 1.3, True), ("right", 1.0, True), ("fixed", 1.3, False))
+    for name, stiffness, adapt in cases:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the wrong model thinks the loop is out of reach
             ctl = cilia.Controller(
