@@ -56,11 +56,17 @@ def learning(study: RodStudy) -> Figure:
     """Swept area and RMS tip error per cycle of each closed-loop run: the first cycle starts
     from the straight rod; later ones show the tip learning at work."""
     fig, (ax_a, ax_e) = plt.subplots(1, 2, figsize=(9.0, 3.6))
-    for i, r in enumerate(x for x in study.runs if x.cycle_area):
+    runs = [x for x in study.runs if x.cycle_area]
+    if study.adaptation is not None and study.adaptation.cycle_area:
+        runs.append(study.adaptation)
+    for i, r in enumerate(runs):
         cycles = np.arange(1, len(r.cycle_area) + 1)
         label = f"{r.frequency:g} Hz, {r.sensing}"
-        ax_a.plot(cycles[1:], r.cycle_area[1:], "o-", color=f"C{i}", ms=3, label=label)
-        ax_e.plot(cycles[1:], 100 * np.asarray(r.cycle_rms[1:]), "o-", color=f"C{i}", ms=3)
+        if r is study.adaptation:
+            label = f"{r.frequency:g} Hz, {r.label.removeprefix('robust law, ')}"
+        style = "s--" if r is study.adaptation else "o-"
+        ax_a.plot(cycles[1:], r.cycle_area[1:], style, color=f"C{i}", ms=3, label=label)
+        ax_e.plot(cycles[1:], 100 * np.asarray(r.cycle_rms[1:]), style, color=f"C{i}", ms=3)
     ax_a.axhspan(0.95, 1.05, color="0.9", zorder=0)
     ax_a.set_xlabel("cycle")
     ax_a.set_ylabel("swept / desired area")
@@ -103,5 +109,45 @@ def tracking(study: RodStudy) -> Figure:
     ax_q.set_title(
         f"{fast:g} cycle/s, {chosen[0].sensing} (dots: the frames received)", fontsize=10
     )
+    fig.tight_layout()
+    return fig
+
+
+def comparison(study: RodStudy) -> Figure:
+    """Each law on each plant against frequency: swept area over the desired loop's, RMS tip
+    error over the loop's size and the larger valve saturation (every-ms measurements; a run
+    that stopped is drawn with a cross at what it had done)."""
+    from cilia.rod_study import LAWS, PLANTS
+
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.6))
+    rows = study.comparison_rows()
+    styles = {"model": ("o", "-"), "perturbed model": ("^", "--"), "rod": ("s", ":")}
+    for li, law in enumerate(LAWS):
+        for plant in PLANTS:
+            sel = [r for r in rows if r["law"] == law and r["plant"] == plant]
+            if not sel:
+                continue
+            f = np.array([r["frequency"] for r in sel])
+            area = np.array([r.get("area_fraction") or np.nan for r in sel], dtype=float)
+            rms = np.array(
+                [100 * (r.get("rms_error_fraction_of_size") or np.nan) for r in sel], dtype=float
+            )
+            sat = np.array([100 * max(r.get("saturation") or [np.nan]) for r in sel])
+            stopped = np.array([bool(r.get("error")) for r in sel])
+            marker, ls = styles[plant]
+            for ax, y in zip(axes, (area, rms, sat), strict=True):
+                ax.plot(f, y, marker=marker, ls=ls, color=f"C{li}", ms=5, label=f"{law}, {plant}")
+                if stopped.any():
+                    ax.plot(f[stopped], y[stopped], "x", color="k", ms=8)
+    axes[0].axhspan(0.95, 1.05, color="0.9", zorder=0)
+    axes[0].set_ylabel("swept / desired area")
+    axes[1].set_ylabel("RMS tip error (% of the loop's size)")
+    axes[1].set_yscale("log")
+    axes[2].set_ylabel("valve saturated (% of the last cycle)")
+    for ax in axes:
+        ax.set_xlabel("frequency (cycle/s)")
+        ax.set_xscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=6, ncol=1, loc="best")
     fig.tight_layout()
     return fig

@@ -43,7 +43,7 @@ from cilia import figures_paper
 from cilia._io import check_outputs
 from cilia.params import CiliumParams
 from cilia.report import Report
-from cilia.simulation import TipLoop, Trapezoid
+from cilia.simulation import Controller, TipLoop, Trapezoid
 
 __all__ = ["StudySettings", "reproduce", "true_cilium"]
 
@@ -765,12 +765,31 @@ def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
     )
     open_area = rod.open_loop.result.metrics.swept_area if rod.open_loop.result else float("nan")
     ratio = rod.loop.area / abs(open_area) if open_area else float("nan")
+    per_frequency = rod.loop_over_open_loop()
+    designed_per_frequency = rod.loop_over_open_loop(per_frequency_design=True)
+    lag = Controller(rod.model, rod.loop, "robust").design
+    lags = " / ".join(f"{seg.time_constant:.3f}" for seg in lag.segments) if lag else "?"
+    faster_tip = (
+        "; the tip is the faster, so the open loop runs against the design's beat"
+        if lag and lag.segments[1].time_constant < lag.segments[0].time_constant
+        else ""
+    )
     rep.paragraph(
         f"The loop that fits the identified model's reach at {max(s.frequencies):g} cycle/s "
         f"(margin {100 * s.margin:g}% of each valve's range) sweeps {rod.loop.area * 1e6:.2f} mm²; "
         f"the rod's open-loop trapezoid ({s.open_loop_period:g}-s period) sweeps "
         f"{open_area * 1e6:.2f} mm² (negative: clockwise, the wrong way), so the desired loop "
-        f"is {ratio:.2f}x its magnitude."
+        f"is {ratio:.2f}x its magnitude; against the trapezoid at each frequency: "
+        + ", ".join(f"{v:.2f}x at {f:g} cycle/s" for f, v in sorted(per_frequency.items()))
+        + "; with a loop designed for each frequency instead: "
+        + ", ".join(f"{v:.2f}x at {f:g}" for f, v in sorted(designed_per_frequency.items()))
+        + ". Both valves follow the same trapezoid, so the open loop's area comes from the "
+        "segments' different lags (DESIGN.md §9): it grows with frequency, and its sense "
+        "depends on which segment lags (the identified model's time constants, base / tip: "
+        f"{lags} s{faster_tip}). The loop of the "
+        "design's shape that the valves can drive shrinks with frequency instead (the damping "
+        "term of the pressure along it), so above some frequency the open loop sweeps more "
+        "area, the wrong way."
     )
     rows = rod.rows()
     rep.table(
@@ -792,6 +811,38 @@ def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
         figures_rod.tracking(rod),
         "Curvatures and tip error with camera sensing at the fastest frequency.",
     )
+    perturbation = ", ".join(f"{k} x{v}" for k, v in s.perturbation)
+    comparison = rod.comparison_rows()
+    rep.paragraph(
+        "Each law on each plant: the identified model itself (the controller's own plant), the "
+        f"identified model perturbed ({perturbation}) and the rod, every-ms measurements, the "
+        "same designed loop and default settings. The paper's law is sampled at 1 kHz as a "
+        "valve controller runs it; a run whose valve stays saturated for more than "
+        "1 s stops with that error (metrics then cover what it had done)."
+    )
+    rep.table("rod_comparison", comparison, "Law x plant x frequency (last cycle)")
+    rep.figure(
+        "rod_comparison",
+        figures_rod.comparison(rod),
+        "Law x plant x frequency: area, tip error, saturation (crosses: the run stopped).",
+    )
+    adaptive = rod.adaptation
+    if adaptive is not None and adaptive.cycle_area:
+        areas = ", ".join(f"{a:.3f}" for a in adaptive.cycle_area[1:])
+        k = adaptive.result.stiffness_scale[-1] if adaptive.result is not None else None
+        rep.paragraph(
+            f"Online adaptation on the rod at {adaptive.frequency:g} cycle/s, the controller's "
+            f"model {s.adaptation_stiffness_error:g}x too stiff: swept area per beat after the "
+            f"first {areas} of the desired"
+            + (
+                f"; learnt stiffness multipliers {k[0]:.3f} / {k[1]:.3f} "
+                f"(true {1 / s.adaptation_stiffness_error:.3f})"
+                if k is not None
+                else ""
+            )
+            + (f"; stopped: {adaptive.error}" if adaptive.error else "")
+            + "."
+        )
     verdicts = []
     for row in rows:
         if row["run"] != "robust law":
@@ -820,6 +871,12 @@ def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
         "loop_area_mm2": rod.loop.area * 1e6,
         "open_loop_area_mm2": open_area * 1e6,
         "loop_over_open_loop": ratio,
+        "loop_over_open_loop_per_frequency": {str(f): v for f, v in per_frequency.items()},
+        "designed_loop_over_open_loop_per_frequency": {
+            str(f): v for f, v in designed_per_frequency.items()
+        },
+        "comparison": comparison,
+        "adaptation_area_per_cycle": list(adaptive.cycle_area) if adaptive else None,
         "runs": rows,
         "all_targets_met": bool(verdicts) and all(verdicts),
     }

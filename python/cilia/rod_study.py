@@ -12,7 +12,11 @@ What a lab would do with a real cilium, on :class:`cilia.plants.RodCilium`:
 4. close the loop on the rod with the robust law (gains designed for the sampled loop, the
    curvature reference on the loop's branch, tip learning, the estimator) at each frequency,
    with the camera's every-millisecond measurement and with a real camera's (100 frames/s,
-   one frame late, 0.5% noise; 25 frames/s at one frequency), next to the open loop.
+   one frame late, 0.5% noise; 25 frames/s at one frequency), next to the open loop;
+5. compare each law (open loop, the paper's, the robust one) on each plant (the identified
+   model itself, that model perturbed, the rod) at each frequency
+   (:meth:`RodStudy.comparison_rows`);
+6. close the loop with a model whose stiffness is 30% too high and online adaptation on.
 
 Runs are independent and go to worker processes (one per core). The rod uses the documented
 inertia speed-up (:attr:`RodStudySettings.inertia_scale`; ``tests/python/test_rod.py`` bounds
@@ -53,6 +57,13 @@ class RodStudySettings:
     slow_camera_fps: float = 25.0
     slow_camera_frequency: float | None = 0.5
     margin: float = 0.1
+    perturbation: tuple[tuple[str, Any], ...] = (
+        ("stiffness", (1.1, 0.9)),
+        ("area", (0.95, 1.05)),
+        ("drag_coefficient", 1.1),
+    )
+    adaptation_stiffness_error: float | None = 1.3
+    adaptation_cycles: int = 5
     workers: int | None = None
     name: str = "full"
 
@@ -67,6 +78,7 @@ class RodStudySettings:
             frequencies=(1.0,),
             cycles=(4,),
             slow_camera_frequency=None,
+            adaptation_stiffness_error=None,
             name="quick",
         )
 
@@ -83,12 +95,16 @@ class RodRun:
     cycle_area: tuple[float, ...] = ()
     cycle_rms: tuple[float, ...] = ()
     wall: float = 0.0
+    plant: str = "rod"
+    law: str = "robust"
 
     def row(self, desired_area: float | None, size: float | None) -> dict[str, Any]:
         """A table row: metrics over the last cycle (areas relative to the desired loop)."""
         m = None if self.result is None else self.result.metrics
         out: dict[str, Any] = {
             "run": self.label,
+            "plant": self.plant,
+            "law": self.law,
             "frequency": self.frequency,
             "sensing": self.sensing,
             "error": self.error,
@@ -121,6 +137,8 @@ class RodStudy:
     runs: list[RodRun] = field(default_factory=list)
     open_loop: RodRun | None = None
     identification_run: RodRun | None = None
+    comparison: list[RodRun] = field(default_factory=list)
+    adaptation: RodRun | None = None
 
     @property
     def loop_size(self) -> float:
@@ -128,9 +146,70 @@ class RodStudy:
         return 2.0 * math.sqrt(abs(self.loop.area) / math.pi)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One row per run."""
+        """One row per run on the rod."""
         runs = [*([self.open_loop] if self.open_loop else []), *self.runs]
+        if self.adaptation is not None:
+            runs.append(self.adaptation)
+        runs += [r for r in self.comparison if r.plant == "rod"]
         return [r.row(self.loop.area, self.loop_size) for r in runs]
+
+    def comparison_runs(self) -> list[RodRun]:
+        """Each law on each plant at each frequency, every-ms measurements (item 5 of the
+        module notes), ordered by law, plant and frequency."""
+        runs = [r for r in self.runs if r.sensing == "every ms"] + self.comparison
+        laws = {name: i for i, name in enumerate(LAWS)}
+        plants = {name: i for i, name in enumerate(PLANTS)}
+        runs = [r for r in runs if r.law in laws and r.plant in plants]
+        return sorted(runs, key=lambda r: (laws[r.law], plants[r.plant], r.frequency))
+
+    def comparison_rows(self) -> list[dict[str, Any]]:
+        """The comparison as table rows: swept area over the desired loop's, RMS tip error
+        over the loop's size (closed loops), saturation, and why a run stopped."""
+        out = []
+        for r in self.comparison_runs():
+            row = r.row(self.loop.area, self.loop_size)
+            out.append({k: row.get(k) for k in _COMPARISON_COLUMNS})
+        return out
+
+    def open_loop_areas(self) -> dict[float, float]:
+        """Per frequency: the signed area (m², positive counter-clockwise like the design's
+        beat) the rod's open-loop trapezoid sweeps at that frequency."""
+        out = {}
+        for r in self.comparison_runs():
+            if r.law == "open loop" and r.plant == "rod" and r.result is not None:
+                m = r.result.metrics
+                if m is not None:
+                    out[r.frequency] = m.swept_area
+        return out
+
+    def loop_over_open_loop(self, per_frequency_design: bool = False) -> dict[float, float]:
+        """Per frequency: the desired loop's area over the magnitude of the rod's open-loop
+        trapezoid's at that frequency; with ``per_frequency_design``, the loop designed for
+        that frequency (:meth:`cilia.TipLoop.design`) instead of the study's one loop."""
+        import cilia
+
+        out = {}
+        for f, area in self.open_loop_areas().items():
+            if not area:
+                continue
+            loop = self.loop
+            if per_frequency_design:
+                loop = cilia.TipLoop.design(self.model, f, margin=self.settings.margin)
+            out[f] = abs(loop.area) / abs(area)
+        return out
+
+
+LAWS = ("open loop", "paper", "robust")
+"""The laws of the comparison: the paper's trapezoid, eq. (5) sampled at 1 kHz, the robust law."""
+
+PLANTS = ("model", "perturbed model", "rod")
+"""The plants of the comparison: the identified model (the controller's own), that model with
+:attr:`RodStudySettings.perturbation` applied, and the Cosserat rod."""
+
+_COMPARISON_COLUMNS = (
+    "law", "plant", "frequency", "area_fraction", "rms_error_fraction_of_size", "saturation",
+    "error",
+)  # fmt: skip
 
 
 def _per_cycle(result: Any, period: float, area: float, size: float):
@@ -149,7 +228,14 @@ def _run(job: dict[str, Any]) -> RodRun:
     from cilia.plants import RodCilium
 
     s: RodStudySettings = job["settings"]
-    rod = RodCilium(s.geometry, elements=s.elements, inertia_scale=s.inertia_scale)
+    plant_params = job.get("plant_params")
+    if plant_params is None:
+        plant = RodCilium(s.geometry, elements=s.elements, inertia_scale=s.inertia_scale)
+    else:
+        from cilia.plants import ModelPlant
+
+        plant = ModelPlant(plant_params)
+    law = job.get("law", "robust")
     start = time.perf_counter()
     sensing = job.get("sensing")
     error = None
@@ -157,7 +243,7 @@ def _run(job: dict[str, Any]) -> RodRun:
         if job["kind"] == "open":
             wave = cilia.Trapezoid(period=job["period"])
             result = cilia.simulate_external(
-                rod, wave, duration=job["cycles"] * job["period"], control_period=1e-3,
+                plant, wave, duration=job["cycles"] * job["period"], control_period=1e-3,
                 record_period=job.get("record", 2e-3), sensing=sensing,
             )  # fmt: skip
         else:
@@ -165,11 +251,15 @@ def _run(job: dict[str, Any]) -> RodRun:
             model = job["model"]
             design_frequency, margin, f = job["loop"]
             loop = cilia.TipLoop.design(model, design_frequency, margin=margin).with_frequency(f)
+            scale = job.get("model_stiffness", 1.0)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                ctl = cilia.Controller(model, loop, "robust", sensing=sensing)
+                ctl = cilia.Controller(
+                    model.scaled(stiffness=(scale, scale)), loop, law, sensing=sensing,
+                    adapt=job.get("adapt", False), check_reach=scale == 1.0,
+                )  # fmt: skip
             result = cilia.simulate_external(
-                rod, ctl, duration=job["cycles"] / loop.frequency, control_period=1e-3,
+                plant, ctl, duration=job["cycles"] / loop.frequency, control_period=1e-3,
                 sensing=sensing, record_period=2e-3,
             )  # fmt: skip
     except cilia.SimulationError as e:
@@ -181,7 +271,10 @@ def _run(job: dict[str, Any]) -> RodRun:
         size = 2.0 * math.sqrt(abs(loop.area) / math.pi)
         areas, rms = _per_cycle(result, loop.period, loop.area, size)
     label = job["label"]
-    return RodRun(label, job["frequency"], job["sensing_name"], result, error, areas, rms, wall)
+    return RodRun(
+        label, job["frequency"], job["sensing_name"], result, error, areas, rms, wall,
+        plant=job.get("plant", "rod"), law="open loop" if job["kind"] == "open" else law,
+    )  # fmt: skip
 
 
 def _map(jobs: list[dict[str, Any]], workers: int | None, progress) -> list[RodRun]:
@@ -299,20 +392,49 @@ def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> Rod
             }
         )
     for f in s.frequencies:
-        # The paper's open loop (its 8-s period) stands for the slow frequencies.
-        if 1.0 / f < 0.5 * s.open_loop_period:
-            jobs.append(
-                {
-                    "kind": "open",
-                    "settings": s,
-                    "period": 1.0 / f,
-                    "cycles": 2,
-                    "label": "open loop",
-                    "frequency": f,
-                    "sensing_name": "every ms",
-                }
-            )
-    runs = _map(jobs, s.workers, progress)
+        jobs.append(
+            {
+                "kind": "open",
+                "settings": s,
+                "period": 1.0 / f,
+                "cycles": 2,
+                "label": "open loop",
+                "frequency": f,
+                "sensing_name": "every ms",
+            }
+        )
+    primary = len(jobs)
+    # 5. the comparison: each law on each plant (the robust law and the open loop on the rod
+    # are the runs above).
+    perturbed = model.scaled(**dict(s.perturbation)).replace(name="identified model, perturbed")
+    for f, cycles in zip(s.frequencies, s.cycles, strict=True):
+        for plant_name, params in (("model", model), ("perturbed model", perturbed), ("rod", None)):
+            common = {
+                "settings": s, "frequency": f, "sensing_name": "every ms", "plant": plant_name,
+                "plant_params": params,
+            }  # fmt: skip
+            if params is not None:
+                jobs.append({**common, "kind": "open", "period": 1.0 / f, "cycles": 2,
+                             "label": "open loop"})  # fmt: skip
+            laws = ("paper", "robust") if params is not None else ("paper",)
+            for law in laws:
+                jobs.append({**common, "kind": "closed", "model": model,
+                             "loop": (fastest, s.margin, f), "cycles": cycles, "sensing": None,
+                             "law": law, "label": f"{law} law"})  # fmt: skip
+    compared = len(jobs)
+    # 6. adaptation from a model whose stiffness is off.
+    if s.adaptation_stiffness_error is not None:
+        jobs.append(
+            {
+                "kind": "closed", "settings": s, "model": model,
+                "loop": (fastest, s.margin, fastest), "cycles": s.adaptation_cycles,
+                "sensing": None, "adapt": True, "model_stiffness": s.adaptation_stiffness_error,
+                "label": f"robust law, adaptive, model k x{s.adaptation_stiffness_error:g}",
+                "frequency": fastest, "sensing_name": "every ms",
+            }
+        )  # fmt: skip
+    done = _map(jobs, s.workers, progress)
+    runs, comparison = done[:primary], done[primary:compared]
     return RodStudy(
         settings=s,
         prior=prior,
@@ -324,4 +446,6 @@ def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> Rod
         runs=runs,
         open_loop=open_run,
         identification_run=ident_run,
+        comparison=comparison,
+        adaptation=done[compared] if len(done) > compared else None,
     )

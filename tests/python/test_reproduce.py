@@ -62,6 +62,27 @@ def test_numbers_meet_the_acceptance(report):
     assert robust["robust (1 kHz)"]["area_fraction_median"] > 0.8
 
 
+def test_rod_section_compares_each_law_on_each_plant(report):
+    # The quick rod study runs one frequency: every law on every plant, with the numbers that
+    # tell them apart (the robust law tracks all three; the paper's sampled law loses the loop
+    # on the perturbed model and stops there with the saturation error; the open loop sweeps
+    # the other way round on every plant).
+    rod = json.loads((report / "results.json").read_text())["rod"]
+    rows = {(r["law"], r["plant"]): r for r in rod["comparison"]}
+    laws, plants = ("open loop", "paper", "robust"), ("model", "perturbed model", "rod")
+    assert set(rows) == {(law, plant) for law in laws for plant in plants}
+    for plant in plants:
+        assert 0.95 <= rows[("robust", plant)]["area_fraction"] <= 1.1, plant
+        assert rows[("robust", plant)]["rms_error_fraction_of_size"] < 0.05, plant
+        assert rows[("open loop", plant)]["area_fraction"] < 0, plant
+    assert abs(rows[("robust", "model")]["area_fraction"] - 1) < 0.01
+    assert "saturated" in rows[("paper", "perturbed model")]["error"]
+    assert rows[("paper", "model")]["area_fraction"] < 0.5  # sampled at 1 kHz (DESIGN.md §6)
+    ratio = rod["loop_over_open_loop_per_frequency"]["1.0"]
+    assert ratio == pytest.approx(-1 / rows[("open loop", "rod")]["area_fraction"], rel=1e-9)
+    assert (report / "figures" / "rod_comparison.png").stat().st_size > 5_000
+
+
 class _Links(HTMLParser):
     def __init__(self) -> None:
         super().__init__()
