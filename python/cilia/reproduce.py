@@ -743,6 +743,7 @@ def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
         "speed-up; its effect on the closed loop is bounded by the test suite)."
     )
     fit = rod.identification
+    rep.attach("rod_identified_params.toml", model_toml(rod.model))
     rows = []
     for name, value in fit.ratios.items():
         rows.append(

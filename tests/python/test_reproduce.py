@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+import cilia
 from cilia.cli import app
 
 
@@ -81,6 +82,8 @@ def test_rod_section_compares_each_law_on_each_plant(report):
     ratio = rod["loop_over_open_loop_per_frequency"]["1.0"]
     assert ratio == pytest.approx(-1 / rows[("open loop", "rod")]["area_fraction"], rel=1e-9)
     assert (report / "figures" / "rod_comparison.png").stat().st_size > 5_000
+    rod_model = cilia.CiliumParams.load(report / "rod_identified_params.toml")
+    assert rod_model.damping_model == "full_drag"
 
 
 class _Links(HTMLParser):
