@@ -3,6 +3,9 @@
 1. Per-call model evaluation (tip + Jacobian, mass matrix, forward dynamics) for one
    configuration and for a batch of 10 000.
 2. ``Controller.step`` overhead from Python (target: <= 1.5 µs per call).
+2b. ``cilia.Cilium``'s layer over the raw binding ``_cilia.Model``: M + C for one
+   configuration (targets: within 2x of the raw binding, <= 1.5 µs) and per configuration of a
+   batch of 10 000 (target: within 1.5x of the Rust core's ``M + C`` bench, <= 100 ns).
 3. A 10 s closed loop at dt = 1e-4 s (1e5 steps), the paper's law in continuous time from the
    design loop's start (target: >= 100x faster than NumPy; the NumPy run is timed over a shorter
    span and extrapolated per step).
@@ -93,6 +96,22 @@ def main() -> None:
         1,
     )
 
+    raw = model._model
+    q1r, qd1r = q1.reshape(1, 2), qd1.reshape(1, 2)
+    qdn = qn * 3.0
+    m_c = {
+        "raw binding": lambda q, qd: (raw.mass_matrix(q), raw.coriolis(q, qd)),
+        "Cilium, two calls": lambda q, qd: (model.mass_matrix(q), model.coriolis(q, qd)),
+        "Cilium.mass_and_coriolis": model.mass_and_coriolis,
+    }
+    layer = []
+    for name, fn in m_c.items():
+        one = (q1r, qd1r) if name == "raw binding" else (q1, qd1)
+        layer.append((f"M + C, one q: {name}", best(lambda fn=fn, a=one: fn(*a), 50_000)))
+    for name, fn in m_c.items():
+        per_q = best(lambda fn=fn: fn(qn, qdn), 50) / len(qn)
+        layer.append((f"M + C, per q of 10 000: {name}", per_q))
+
     ctl = cilia.Controller(params, cilia.TipLoop.design(params.length, 0.5), "robust")
     ctl.step(0.0, q1, np.zeros(2))
     t = [0.0]
@@ -143,6 +162,8 @@ def main() -> None:
         f"{'10 s closed loop (1e5 steps)':34s} {rust_loop * 1e3:10.1f}ms {numpy_loop:10.1f} s "
         f"{numpy_loop / rust_loop:9.0f}x"
     )
+    for name, t_call in layer:
+        print(f"{name:42s} {t_call * 1e9:9.0f} ns")
     print(f"Controller.step (array in/out):   {step_a * 1e6:.3f} µs per call (target <= 1.5 µs)")
     print(f"Controller.step_values (floats):  {step_v * 1e6:.3f} µs per call")
 

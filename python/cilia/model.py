@@ -4,6 +4,11 @@ Every method accepts one configuration ``(2,)`` or a batch ``(N, 2)`` and return
 matching shape (a leading ``N`` axis only for batches). Conventions (DESIGN.md §2): base at the
 origin, base tangent along +y, ``q_i`` is the curvature of segment ``i`` in 1/m and ``q > 0``
 bends toward +x.
+
+Float64 arrays of those shapes are read in place by the core's fast path (``try_`` methods of
+``_cilia.Model``, ``rust/python/fast_path.rs``), which evaluates and writes the result in one
+pass; anything else (lists, other dtypes, bad shapes or values) takes the general path below,
+which converts it or raises the error naming the argument. Both give the same numbers.
 """
 
 from __future__ import annotations
@@ -98,11 +103,13 @@ class Cilium:
     # --- kinematics --------------------------------------------------------------------------
     def tip(self, q: ArrayLike) -> Array:
         """Tip position ``h(q)`` (m): ``(2,)`` or ``(N, 2)``."""
-        return self._unary(self._model.tip, q)
+        out = self._model.try_tip(q)
+        return out if out is not None else self._unary(self._model.tip, q)
 
     def jacobian(self, q: ArrayLike) -> Array:
         """Tip Jacobian ``∂h/∂q`` (m^2): ``(2, 2)`` or ``(N, 2, 2)``."""
-        return self._unary(self._model.jacobian, q)
+        out = self._model.try_jacobian(q)
+        return out if out is not None else self._unary(self._model.jacobian, q)
 
     def jacobian_derivative(self, q: ArrayLike, qd: ArrayLike) -> Array:
         """``J̇_tip`` for rates ``qd``: ``(2, 2)`` or ``(N, 2, 2)``."""
@@ -110,6 +117,9 @@ class Cilium:
 
     def tip_angle(self, q: ArrayLike) -> Array | float:
         """Tip angle ``θ1 + θ2`` (rad) from +y toward +x."""
+        out = self._model.try_tip_angle(q)
+        if out is not None:
+            return out
         out = self._unary(self._model.tip_angle, q)
         return float(out) if np.ndim(out) == 0 else out
 
@@ -141,26 +151,42 @@ class Cilium:
     # --- dynamics ----------------------------------------------------------------------------
     def mass_matrix(self, q: ArrayLike) -> Array:
         """``M(q)`` (kg m^4): ``(2, 2)`` or ``(N, 2, 2)``."""
-        return self._unary(self._model.mass_matrix, q)
+        out = self._model.try_mass_matrix(q)
+        return out if out is not None else self._unary(self._model.mass_matrix, q)
 
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> Array:
         """``C(q, q̇)`` from the Christoffel symbols of ``M``."""
-        return self._binary(self._model.coriolis, q, qd, "qd")
+        out = self._model.try_coriolis(q, qd)
+        return out if out is not None else self._binary(self._model.coriolis, q, qd, "qd")
+
+    def mass_and_coriolis(self, q: ArrayLike, qd: ArrayLike) -> tuple[Array, Array]:
+        """``M(q)`` and ``C(q, q̇)`` together, from one evaluation of ``M`` and its gradient
+        (``C`` needs both): each ``(2, 2)`` or ``(N, 2, 2)``; half the work of two calls."""
+        out = self._model.try_mass_and_coriolis(q, qd)
+        if out is None:
+            return self.mass_matrix(q), self.coriolis(q, qd)
+        return (out[0], out[1]) if out.ndim == 3 else (out[:, 0], out[:, 1])
 
     def damping_matrix(self, q: ArrayLike) -> Array:
         """``D(q)`` of the configured damping model (N s m^3)."""
-        return self._unary(self._model.damping_matrix, q)
+        out = self._model.try_damping_matrix(q)
+        return out if out is not None else self._unary(self._model.damping_matrix, q)
 
     def drag_matrix(self, q: ArrayLike) -> Array:
         """The full drag matrix ``d ∫ J_sᵀ J_s ds`` (whatever the damping model)."""
-        return self._unary(self._model.drag_matrix, q)
+        out = self._model.try_drag_matrix(q)
+        return out if out is not None else self._unary(self._model.drag_matrix, q)
 
     def gravity_force(self, q: ArrayLike) -> Array:
         """Generalized buoyant gravity force ``G(q)`` (N m^2)."""
-        return self._unary(self._model.gravity_force, q)
+        out = self._model.try_gravity_force(q)
+        return out if out is not None else self._unary(self._model.gravity_force, q)
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, pressure: ArrayLike) -> Array:
         """Accelerations ``q̈`` (1/(m s^2)) for state ``(q, q̇)`` and pressures (Pa)."""
+        out = self._model.try_forward_dynamics(q, qd, pressure)
+        if out is not None:
+            return out
         arr, single = as_configurations(q, "q")
         v, vs = as_configurations(qd, "qd")
         p, ps = as_configurations(pressure, "pressure")
@@ -171,6 +197,9 @@ class Cilium:
 
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> Array:
         """Generalized force ``A P = M q̈ + C q̇ + K q + D q̇ + G`` (N m^2)."""
+        out = self._model.try_inverse_dynamics(q, qd, qdd)
+        if out is not None:
+            return out
         arr, single = as_configurations(q, "q")
         v, vs = as_configurations(qd, "qd")
         a, as_ = as_configurations(qdd, "qdd")
@@ -185,11 +214,17 @@ class Cilium:
 
     def kinetic_energy(self, q: ArrayLike, qd: ArrayLike) -> Array | float:
         """Kinetic energy ``½ q̇ᵀ M q̇`` (J)."""
+        out = self._model.try_kinetic_energy(q, qd)
+        if out is not None:
+            return out
         out = self._binary(self._model.kinetic_energy, q, qd, "qd")
         return float(out) if np.ndim(out) == 0 else out
 
     def potential_energy(self, q: ArrayLike) -> Array | float:
         """Elastic plus buoyant gravity potential energy (J)."""
+        out = self._model.try_potential_energy(q)
+        if out is not None:
+            return out
         out = self._unary(self._model.potential_energy, q)
         return float(out) if np.ndim(out) == 0 else out
 

@@ -6,6 +6,7 @@
 mod controller;
 mod convert;
 mod estimator;
+mod fast_path;
 mod model;
 mod paths;
 mod simulation;

@@ -3,6 +3,7 @@
 use super::convert::{
     finite_vector, params_from_dict, params_to_dict, rows, rows_like, value_error,
 };
+use super::fast_path::{evaluate, put_matrix, put_vector};
 use crate::drag::unit_drag_matrix;
 use crate::dynamics::{
     coriolis_from, damping_matrix, forward_dynamics, inverse_dynamics, kinetic_energy, mass_matrix,
@@ -422,5 +423,135 @@ impl Model {
                  use a smaller dt (Model.stable_step gives the limit)"
             ))),
         }
+    }
+
+    // The fast path of `cilia.Cilium` (`fast_path.rs`): each `try_` method takes one `(2,)` or
+    // a batch `(N, 2)` of float64 configurations and returns the result in `cilia.Cilium`'s
+    // shapes, or `None` where the general path must convert the input or raise its error.
+
+    fn try_tip<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let l = self.params.length;
+        evaluate(q.py(), [q], &[2], |[q], o| {
+            put_vector(&tip(&l, q).position, o)
+        })
+    }
+
+    fn try_jacobian<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let l = self.params.length;
+        evaluate(q.py(), [q], &[2, 2], |[q], o| {
+            put_matrix(&tip(&l, q).jacobian, o)
+        })
+    }
+
+    fn try_tip_angle<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let l = self.params.length;
+        evaluate(q.py(), [q], &[], |[q], o| {
+            o[0] = crate::kinematics::tip_angle(&l, q);
+            true
+        })
+    }
+
+    fn try_mass_matrix<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q], &[2, 2], |[q], o| {
+            put_matrix(&mass_matrix(p, q).m, o)
+        })
+    }
+
+    fn try_coriolis<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q, qd], &[2, 2], |[q, qd], o| {
+            put_matrix(&coriolis_from(&mass_matrix(p, q), qd), o)
+        })
+    }
+
+    /// `M(q)` and `C(q, q̇)` from one evaluation of `M` and its gradient: `(2, 2, 2)` or
+    /// `(N, 2, 2, 2)`, `M` first.
+    fn try_mass_and_coriolis<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q, qd], &[2, 2, 2], |[q, qd], o| {
+            let mass = mass_matrix(p, q);
+            let (m, c) = o.split_at_mut(4);
+            put_matrix(&mass.m, m) && put_matrix(&coriolis_from(&mass, qd), c)
+        })
+    }
+
+    fn try_damping_matrix<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q], &[2, 2], |[q], o| {
+            put_matrix(&damping_matrix(p, q), o)
+        })
+    }
+
+    fn try_drag_matrix<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q], &[2, 2], |[q], o| {
+            put_matrix(&(unit_drag_matrix(&p.length, q) * p.drag_coefficient), o)
+        })
+    }
+
+    fn try_gravity_force<'py>(&self, q: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q], &[2], |[q], o| {
+            put_vector(&mass_matrix(p, q).gravity, o)
+        })
+    }
+
+    fn try_forward_dynamics<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        pressure: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q, qd, pressure], &[2], |[q, qd, pr], o| {
+            forward_dynamics(p, q, qd, pr).is_ok_and(|a| put_vector(&a, o))
+        })
+    }
+
+    fn try_inverse_dynamics<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        qdd: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q, qd, qdd], &[2], |[q, qd, qdd], o| {
+            put_vector(&inverse_dynamics(p, q, qd, qdd), o)
+        })
+    }
+
+    fn try_kinetic_energy<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q, qd], &[], |[q, qd], o| {
+            o[0] = kinetic_energy(p, q, qd);
+            true
+        })
+    }
+
+    fn try_potential_energy<'py>(
+        &self,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let p = &self.params;
+        evaluate(q.py(), [q], &[], |[q], o| {
+            o[0] = potential_energy(p, q);
+            true
+        })
     }
 }
