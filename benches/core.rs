@@ -5,6 +5,7 @@
 use cilia::dynamics::{coriolis_from, forward_dynamics, mass_matrix};
 use cilia::integrate::{rk4_step, State};
 use cilia::kinematics::tip;
+use cilia::rosenbrock::ros2_step;
 use cilia::simulate::{simulate, ControlTiming, SimulationConfig};
 use cilia::{
     AdaptationConfig, CiliumParams, Controller, DampingModel, PressureLaw, TipLoop,
@@ -71,6 +72,19 @@ fn per_step(c: &mut Criterion) {
             )
         })
     });
+    for (name, params) in [("diagonal damping", &p), ("full drag", &full)] {
+        c.bench_function(&format!("ROS2 step, 1 ms ({name})"), |b| {
+            b.iter(|| {
+                ros2_step(
+                    black_box(params),
+                    black_box(&x),
+                    black_box(&pressure),
+                    black_box(&pressure),
+                    black_box(1e-3),
+                )
+            })
+        });
+    }
     let path = TipLoop::design(p.length, 0.5).unwrap();
     for (name, law, adaptation) in [
         ("computed torque", PressureLaw::paper(), None),
@@ -215,6 +229,23 @@ fn closed_loop(c: &mut Criterion) {
     group.bench_function("robust law, every step, dt=5e-5 (2e5 steps)", |b| {
         b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
     });
+    // The same sampled loop by hand with ROS2 taking the control period as its step (not yet
+    // in `simulate`): one controller update and one ROS2 step per millisecond.
+    group.bench_function(
+        "robust law, 1 kHz, ROS2 at dt=1e-3 (1e4 steps, by hand)",
+        |b| {
+            b.iter(|| {
+                let mut x = State::at_rest(q0);
+                let mut memory = robust.start(0.0, &x.q, &x.qd).unwrap();
+                for k in 0..10_000 {
+                    let t = k as f64 * 1e-3;
+                    let out = robust.update(&mut memory, t, &x.q, &x.qd).unwrap();
+                    x = ros2_step(&p, &x, &out.pressure, &out.pressure, 1e-3).unwrap();
+                }
+                black_box(x)
+            })
+        },
+    );
     group.finish();
 }
 

@@ -62,6 +62,7 @@ pub mod pressure;
 pub mod quadrature;
 pub mod reach;
 pub mod reference;
+pub mod rosenbrock;
 #[cfg(feature = "std")]
 pub mod schedule;
 #[cfg(feature = "std")]

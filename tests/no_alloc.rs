@@ -6,6 +6,7 @@ use cilia::dynamics::{coriolis, damping_matrix, forward_dynamics, inverse_dynami
 use cilia::integrate::{rk4_step, State};
 use cilia::kinematics::{centers_of_mass, point, tip};
 use cilia::reference::{clik_advance, clik_start, ClikConfig};
+use cilia::rosenbrock::ros2_step;
 use cilia::{
     CiliumParams, Controller, DampingModel, PressureLaw, TipLoop, TrackingController, TrapezoidWave,
 };
@@ -113,6 +114,21 @@ fn main() {
         }
         sink += x.q[1];
     });
+
+    count(
+        "open-loop trapezoid + ROS2 at 1 ms, both damping models",
+        || {
+            for params in [plant, full] {
+                let mut x = State::default();
+                for k in 0..2_000 {
+                    let t = k as f64 * 1e-3;
+                    x = ros2_step(&params, &x, &wave.sample(t), &wave.sample(t + 1e-3), 1e-3)
+                        .unwrap();
+                }
+                sink += x.q[1];
+            }
+        },
+    );
 
     let finite = TrapezoidWave {
         delay: 1.0,
