@@ -6,7 +6,7 @@ use cilia::dynamics::{coriolis_from, forward_dynamics, mass_matrix};
 use cilia::integrate::{rk4_step, State};
 use cilia::kinematics::tip;
 use cilia::rosenbrock::ros2_step;
-use cilia::simulate::{simulate, ControlTiming, SimulationConfig};
+use cilia::simulate::{simulate, ControlTiming, Integrator, SimulationConfig};
 use cilia::{
     AdaptationConfig, CiliumParams, Controller, DampingModel, PressureLaw, TipLoop,
     TrackingController,
@@ -227,6 +227,13 @@ fn closed_loop(c: &mut Criterion) {
     // Controller at every plant step, dt = 5e-5 s.
     cfg.control = ControlTiming::Sampled(1);
     group.bench_function("robust law, every step, dt=5e-5 (2e5 steps)", |b| {
+        b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
+    });
+    // The same loop through `simulate` with ROS2 taking the control period as its step.
+    let mut cfg = SimulationConfig::new(1e-3, 10.0);
+    cfg.integrator = Integrator::Ros2;
+    cfg.record_every = 10;
+    group.bench_function("robust law, 1 kHz, ROS2 at dt=1e-3 (1e4 steps)", |b| {
         b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
     });
     // The same sampled loop by hand with ROS2 taking the control period as its step (not yet

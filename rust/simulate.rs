@@ -9,6 +9,10 @@
 //! `M/D ≈ 25 µs`, so a held pressure realizes only a fraction of the commanded acceleration
 //! unless the law is re-evaluated far faster than that (DESIGN.md §6).
 //!
+//! The plant step is RK4 by default (the paper's reference) or, with [`Integrator::Ros2`], the
+//! L-stable ROS2 step of [`crate::rosenbrock`], which takes the control period itself as its
+//! step (sampled control and ideal valves only; RK4's step-limit checks do not apply to it).
+//!
 //! A diverging run stops with an error that carries the partial record and the step size that
 //! the linearized dynamics say would be stable, instead of filling the record with NaNs.
 
@@ -22,6 +26,7 @@ use crate::kinematics::tip;
 use crate::metrics::{convergence_time, error_stats, last_cycle_start, swept_area};
 use crate::params::{CiliumParams, ParamError};
 use crate::reference::ReferenceSample;
+use crate::rosenbrock::ros2_step;
 use core::fmt;
 use nalgebra::Vector2;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -82,6 +87,20 @@ pub struct SimulationConfig {
     /// Longest uninterrupted saturation of a valve before the run stops (s),
     /// [`MAX_SATURATION`] by default; `f64::INFINITY` never stops.
     pub max_saturation: f64,
+    /// How the plant advances over one step; [`Integrator::Rk4`] by default.
+    pub integrator: Integrator,
+}
+
+/// How [`simulate`] advances the plant over one step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Integrator {
+    /// Classical RK4 (the paper's reference): explicit, `dt` below the fast mode's limit
+    /// ([`stable_step`]; ~6.8e-5 s on the default cilium).
+    #[default]
+    Rk4,
+    /// ROS2 ([`crate::rosenbrock`]): L-stable, second order, takes the control period as its
+    /// step. Needs [`ControlTiming::Sampled`] and ideal valves (`valve_time_constant = 0`).
+    Ros2,
 }
 
 impl SimulationConfig {
@@ -98,6 +117,7 @@ impl SimulationConfig {
             memory_budget: DEFAULT_MEMORY_BUDGET,
             stability_check_every: STABILITY_CHECK_EVERY,
             max_saturation: MAX_SATURATION,
+            integrator: Integrator::Rk4,
         }
     }
 
@@ -143,6 +163,15 @@ impl SimulationConfig {
         }
         if self.max_saturation.is_nan() || self.max_saturation <= 0.0 {
             return bad("max_saturation", "> 0 (s)");
+        }
+        let ideal_sampled =
+            self.control != ControlTiming::Continuous && self.valve_time_constant == 0.0;
+        if self.integrator == Integrator::Ros2 && !ideal_sampled {
+            return bad(
+                "integrator",
+                "RK4 with continuous control or valve dynamics (ROS2 needs sampled control and \
+                 valve_time_constant = 0)",
+            );
         }
         Ok(())
     }
@@ -530,8 +559,9 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
             command.pressure
         },
     };
+    let explicit = cfg.integrator == Integrator::Rk4;
     match step_limit(&state, 0.0, &x0, &ext.valve) {
-        Ok(limit) if cfg.dt > limit.boundary => {
+        Ok(limit) if explicit && cfg.dt > limit.boundary => {
             return Err(fail(SimulationErrorKind::StepTooLarge {
                 time: 0.0,
                 dt: cfg.dt,
@@ -565,7 +595,8 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
             return Err(fail(stopped((k - 1) as f64 * cfg.dt)));
         }
         let t_prev = (k - 1) as f64 * cfg.dt;
-        if cfg.stability_check_every > 0
+        if explicit
+            && cfg.stability_check_every > 0
             && k % cfg.stability_check_every == 0
             && stable_here(&state, t_prev, &ext.x, &ext.valve) == Ok(false)
         {
@@ -592,34 +623,50 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
             None
         };
         let t_next = k as f64 * cfg.dt;
-        let stepped = rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
-            // The last stage is at the step's end: use the same time as the commit below, so
-            // that rounding in t_prev + dt can never make time run backwards.
-            let ts = if stage == 3 { t_next } else { ts };
-            let cmd = match working.as_mut() {
-                Some(memory) if stage > 0 => {
-                    controller
-                        .update(memory, ts, &e.x.q, &e.x.qd)
-                        .map_err(|err| StepError::Control(ts, err))?
-                        .pressure
-                }
-                _ => committed,
-            };
-            stage += 1;
-            let applied = if tau > 0.0 { e.valve } else { cmd };
-            let dx = state_derivative(plant, &e.x, &applied).map_err(|_| StepError::Model)?;
-            let dv = if tau > 0.0 {
-                (cmd - e.valve) / tau
-            } else {
-                Vector2::zeros()
-            };
-            Ok(Extended { x: dx, valve: dv })
-        });
+        let stepped = if !explicit {
+            // Sampled control, ideal valves (validated): the committed pressure is held over
+            // the step.
+            ros2_step(plant, &ext.x, &committed, &committed, cfg.dt)
+                .map(|x| Extended {
+                    x,
+                    valve: ext.valve,
+                })
+                .map_err(|_| StepError::Model)
+        } else {
+            rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
+                // The last stage is at the step's end: use the same time as the commit below, so
+                // that rounding in t_prev + dt can never make time run backwards.
+                let ts = if stage == 3 { t_next } else { ts };
+                let cmd = match working.as_mut() {
+                    Some(memory) if stage > 0 => {
+                        controller
+                            .update(memory, ts, &e.x.q, &e.x.qd)
+                            .map_err(|err| StepError::Control(ts, err))?
+                            .pressure
+                    }
+                    _ => committed,
+                };
+                stage += 1;
+                let applied = if tau > 0.0 { e.valve } else { cmd };
+                let dx = state_derivative(plant, &e.x, &applied).map_err(|_| StepError::Model)?;
+                let dv = if tau > 0.0 {
+                    (cmd - e.valve) / tau
+                } else {
+                    Vector2::zeros()
+                };
+                Ok(Extended { x: dx, valve: dv })
+            })
+        };
         let next = match stepped {
             Ok(next) if in_range(&next.x, plant, cfg) => next,
             Err(StepError::Control(time, error)) => return Err(fail(control_error(time, error))),
             _ => {
-                let limit = step_limit(&state, t_prev, &ext.x, &ext.valve).ok();
+                // RK4's stable step says which dt would work; ROS2 has no such limit.
+                let limit = if explicit {
+                    step_limit(&state, t_prev, &ext.x, &ext.valve).ok()
+                } else {
+                    None
+                };
                 let kind = SimulationErrorKind::Diverged {
                     time: t_prev,
                     dt: cfg.dt,

@@ -207,3 +207,80 @@ fn the_sampled_robust_loop_with_ros2_at_the_control_period_tracks_like_rk4() {
         );
     }
 }
+
+#[test]
+fn simulate_with_ros2_at_the_control_period_gives_rk4s_metrics() {
+    // `simulate` with Integrator::Ros2, one 1-ms step per controller update, against RK4 at
+    // 5e-5 s (twenty steps per update): the robust law's last-cycle area and tracking error
+    // agree to 0.1% of the area and 1% of the RMS error; 20× fewer plant steps.
+    use cilia::simulate::{simulate, ControlTiming, Integrator, SimulationConfig};
+    use cilia::{PressureLaw, TipLoop, TrackingController};
+    for p in cilia() {
+        let path = TipLoop::design(p.length, 1.0).unwrap();
+        let law = TrackingController {
+            law: PressureLaw::robust(&p),
+            ..TrackingController::paper(path, p)
+        };
+        let x0 = State::at_rest(Vector2::new(1.35 / p.length[0], 0.8 / p.length[1]));
+        let mut rk4 = SimulationConfig::new(5e-5, 3.0);
+        rk4.control = ControlTiming::Sampled(20);
+        rk4.record_every = 20;
+        let mut ros2 = SimulationConfig::new(1e-3, 3.0);
+        ros2.integrator = Integrator::Ros2;
+        let a = simulate(&p, &law, x0, &rk4)
+            .unwrap()
+            .metrics(1.0, Some(path.area()), 0.05);
+        let b = simulate(&p, &law, x0, &ros2)
+            .unwrap()
+            .metrics(1.0, Some(path.area()), 0.05);
+        let (ra, rb) = (a.area_ratio.unwrap(), b.area_ratio.unwrap());
+        let (ea, eb) = (a.tracking_rms.unwrap(), b.tracking_rms.unwrap());
+        println!(
+            "{:?}: area {ra:.6} vs {rb:.6}, RMS {ea:.3e} vs {eb:.3e} m",
+            p.damping_model
+        );
+        assert!((ra - rb).abs() < 1e-3, "{ra} vs {rb}");
+        // Within 1% of the RMS error, or 0.01% of the loop's size where the error itself is
+        // that small (measured: diagonal 2.3e-6 vs 2.4e-6 m, 3e-5 of the size; full drag 0.3%).
+        let size = 2.0 * (path.area().abs() / std::f64::consts::PI).sqrt();
+        let tolerance = (0.01 * ea).max(1e-4 * size);
+        assert!((ea - eb).abs() < tolerance, "{ea} vs {eb} of {size}");
+        // The same step with RK4 is refused before it runs, with the step that would work.
+        let mut explicit = ros2;
+        explicit.integrator = Integrator::Rk4;
+        let err = simulate(&p, &law, x0, &explicit).unwrap_err();
+        assert!(matches!(
+            err.kind,
+            cilia::simulate::SimulationErrorKind::StepTooLarge { .. }
+        ));
+    }
+}
+
+#[test]
+fn ros2_refuses_continuous_control_and_valve_lag_by_name() {
+    use cilia::simulate::{
+        simulate, ControlTiming, Integrator, SimulationConfig, SimulationErrorKind,
+    };
+    use cilia::{TipLoop, TrackingController};
+    let p = CiliumParams::nominal();
+    let law = TrackingController::paper(TipLoop::design(p.length, 1.0).unwrap(), p);
+    let mut continuous = SimulationConfig::new(1e-3, 1.0);
+    continuous.integrator = Integrator::Ros2;
+    continuous.control = ControlTiming::Continuous;
+    let mut lagged = SimulationConfig::new(1e-3, 1.0);
+    lagged.integrator = Integrator::Ros2;
+    lagged.valve_time_constant = 0.01;
+    for cfg in [continuous, lagged] {
+        let err = simulate(&p, &law, State::default(), &cfg).unwrap_err();
+        match err.kind {
+            SimulationErrorKind::InvalidConfig { field, requirement } => {
+                assert_eq!(field, "integrator");
+                assert!(
+                    requirement.contains("valve_time_constant = 0"),
+                    "{requirement}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}
