@@ -182,10 +182,28 @@ pub fn forward_dynamics(
         return Err(ModelError::NonFiniteInput);
     }
     let mass = mass_matrix(params, q);
+    forward_dynamics_from(params, &mass, &damping_matrix(params, q), q, qd, pressure)
+}
+
+/// [`forward_dynamics`] with `M(q)` (and its gradient) and `D(q)` already evaluated at `q`, for
+/// a caller that needs them too (the stage matrix of [`crate::rosenbrock`]): the same result,
+/// without evaluating them twice.
+#[inline]
+pub fn forward_dynamics_from(
+    params: &CiliumParams,
+    mass: &MassMatrix,
+    damping: &Matrix2<f64>,
+    q: &Vector2<f64>,
+    qd: &Vector2<f64>,
+    pressure: &Vector2<f64>,
+) -> Result<Vector2<f64>, ModelError> {
+    if !(all_finite(q) && all_finite(qd) && all_finite(pressure)) {
+        return Err(ModelError::NonFiniteInput);
+    }
     let force = actuation_force(params, pressure)
-        - coriolis_from(&mass, qd) * qd
+        - coriolis_from(mass, qd) * qd
         - elastic_force(params, q)
-        - damping_matrix(params, q) * qd
+        - damping * qd
         - mass.gravity;
     if !(mass.m.iter().all(|v| v.is_finite()) && all_finite(&force)) {
         return Err(ModelError::Overflow);

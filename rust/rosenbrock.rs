@@ -22,7 +22,7 @@
 //!
 //! Allocation-free and panic-free, like the rest of the per-step path.
 
-use crate::dynamics::{damping_matrix, mass_matrix, ModelError};
+use crate::dynamics::{damping_matrix, forward_dynamics_from, mass_matrix, ModelError};
 use crate::integrate::{is_sane, state_derivative, State, StepError};
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
@@ -40,9 +40,12 @@ struct StageSystem {
 }
 
 impl StageSystem {
-    fn new(params: &CiliumParams, x: &State, dt: f64) -> Result<Self, StepError> {
-        let mass = mass_matrix(params, &x.q).m;
-        let damping = damping_matrix(params, &x.q);
+    fn new(
+        params: &CiliumParams,
+        mass: Matrix2<f64>,
+        damping: &Matrix2<f64>,
+        dt: f64,
+    ) -> Result<Self, StepError> {
         let stiffness = Vector2::new(params.stiffness[0], params.stiffness[1]);
         let gamma_h = GAMMA * dt;
         let s = mass + damping * gamma_h + Matrix2::from_diagonal(&stiffness) * (gamma_h * gamma_h);
@@ -102,9 +105,15 @@ pub fn ros2_step(
     if !(dt.is_finite() && dt > 0.0) {
         return Err(StepError::InvalidStep);
     }
-    // The derivative first: it checks the state and pressure (a typed error for NaN input).
-    let f0 = state_derivative(params, x, start)?;
-    let system = StageSystem::new(params, x, dt)?;
+    // M(q) and D(q) at the step's start serve both the first stage's derivative and the stage
+    // matrix; the derivative checks the state and pressure (a typed error for NaN input).
+    let mass = mass_matrix(params, &x.q);
+    let damping = damping_matrix(params, &x.q);
+    let f0 = State {
+        q: x.qd,
+        qd: forward_dynamics_from(params, &mass, &damping, &x.q, &x.qd, start)?,
+    };
+    let system = StageSystem::new(params, mass.m, &damping, dt)?;
     let k1 = system.solve(&f0);
     let stage = State {
         q: x.q + k1.q * dt,

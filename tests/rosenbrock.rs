@@ -5,7 +5,7 @@
 use cilia::dynamics::{kinetic_energy, potential_energy, ModelError};
 use cilia::integrate::{rk4_step, State, StepError};
 use cilia::rosenbrock::ros2_step;
-use cilia::{CiliumParams, DampingModel, TrapezoidWave};
+use cilia::{CiliumParams, DampingModel, PressureLaw, TipLoop, TrackingController, TrapezoidWave};
 use nalgebra::Vector2;
 
 fn cilia() -> [CiliumParams; 2] {
@@ -167,19 +167,26 @@ fn bad_steps_and_states_are_typed_errors() {
     assert!(ros2_step(&p, &x, &z, &nan_pressure, 1e-3).is_err());
 }
 
+/// The robust law on `p`'s own model tracking the 1-cycle/s design loop, and the state at rest
+/// on the loop's phase 0 where the closed loops start.
+fn robust_loop(p: &CiliumParams) -> (TipLoop, TrackingController<TipLoop>, State) {
+    let path = TipLoop::design(p.length, 1.0).unwrap();
+    let law = TrackingController {
+        law: PressureLaw::robust(p),
+        ..TrackingController::paper(path, *p)
+    };
+    let x0 = State::at_rest(Vector2::new(1.35 / p.length[0], 0.8 / p.length[1]));
+    (path, law, x0)
+}
+
 #[test]
 fn the_sampled_robust_loop_with_ros2_at_the_control_period_tracks_like_rk4() {
     // The robust law at 1 kHz, the plant advanced by ROS2 in one 1-ms step per update or by RK4
     // in twenty 5e-5-s steps: the curvatures agree within 0.2% of their range over 2 s (the
     // loop from rest at its phase 0, so the start-up transient is included).
-    use cilia::{Controller, PressureLaw, TipLoop, TrackingController};
+    use cilia::Controller;
     for p in cilia() {
-        let path = TipLoop::design(p.length, 1.0).unwrap();
-        let law = TrackingController {
-            law: PressureLaw::robust(&p),
-            ..TrackingController::paper(path, p)
-        };
-        let x0 = State::at_rest(Vector2::new(1.35 / p.length[0], 0.8 / p.length[1]));
+        let (_, law, x0) = robust_loop(&p);
         let (mut a, mut b) = (x0, x0);
         let mut ma = law.start(0.0, &a.q, &a.qd).unwrap();
         let mut mb = law.start(0.0, &b.q, &b.qd).unwrap();
@@ -214,14 +221,8 @@ fn simulate_with_ros2_at_the_control_period_gives_rk4s_metrics() {
     // 5e-5 s (twenty steps per update): the robust law's last-cycle area and tracking error
     // agree to 0.1% of the area and 1% of the RMS error; 20× fewer plant steps.
     use cilia::simulate::{simulate, ControlTiming, Integrator, SimulationConfig};
-    use cilia::{PressureLaw, TipLoop, TrackingController};
     for p in cilia() {
-        let path = TipLoop::design(p.length, 1.0).unwrap();
-        let law = TrackingController {
-            law: PressureLaw::robust(&p),
-            ..TrackingController::paper(path, p)
-        };
-        let x0 = State::at_rest(Vector2::new(1.35 / p.length[0], 0.8 / p.length[1]));
+        let (path, law, x0) = robust_loop(&p);
         let mut rk4 = SimulationConfig::new(5e-5, 3.0);
         rk4.control = ControlTiming::Sampled(20);
         rk4.record_every = 20;

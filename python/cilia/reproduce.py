@@ -39,11 +39,11 @@ from typing import Any
 import numpy as np
 
 from cilia import experiments as ex
-from cilia import figures_paper
+from cilia import figures_paper, gains
 from cilia._io import check_outputs
 from cilia.params import CiliumParams
 from cilia.report import Report
-from cilia.simulation import Controller, TipLoop, Trapezoid
+from cilia.simulation import TipLoop, Trapezoid
 
 __all__ = ["StudySettings", "reproduce", "true_cilium"]
 
@@ -768,11 +768,11 @@ def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:
     ratio = rod.loop.area / abs(open_area) if open_area else float("nan")
     per_frequency = rod.loop_over_open_loop()
     designed_per_frequency = rod.loop_over_open_loop(per_frequency_design=True)
-    lag = Controller(rod.model, rod.loop, "robust").design
-    lags = " / ".join(f"{seg.time_constant:.3f}" for seg in lag.segments) if lag else "?"
+    lag = gains.design_gains(rod.model).segments
+    lags = " / ".join(f"{seg.time_constant:.3f}" for seg in lag)
     faster_tip = (
         "; the tip is the faster, so the open loop runs against the design's beat"
-        if lag and lag.segments[1].time_constant < lag.segments[0].time_constant
+        if lag[1].time_constant < lag[0].time_constant
         else ""
     )
     rep.paragraph(
