@@ -26,11 +26,12 @@
 //! true 1/1.3); scheduled, the loop is within 4% of the area from the fifth cycle.
 
 use crate::adaptation::{AdaptationConfig, AdaptationError, AdaptationState, Multipliers};
-use crate::dynamics::{coriolis_from, mass_matrix};
+use crate::dynamics::{coriolis_from, mass_matrix, mass_matrix_from};
+use crate::kinematics::SegmentAngles;
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
 use crate::reference::{
-    reference_advance, reference_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
+    reference_advance_at, reference_start, ClikConfig, ClikState, ReferenceError, ReferenceSample,
 };
 use crate::tip_learning::{Corrected, TipCorrection, TipLearning, TipLearningError};
 use crate::trajectory::TipPath;
@@ -341,15 +342,16 @@ impl<P: TipPath> TrackingController<P> {
         Some(memory)
     }
 
-    /// Pressures (unsaturated) for reference `r` and measurement `(q, q̇)`, with the model's
-    /// elastic and damping terms scaled by `scale`.
+    /// Pressures (unsaturated) for reference `r` (whose `q̄` has the [`SegmentAngles`]
+    /// `reference_angles`) and measurement `(q, q̇)`, with the model's elastic and damping terms
+    /// scaled by `scale`.
     #[inline]
     fn law_pressure(
         &self,
         state: &TrackingState,
         scale: &Multipliers,
         dt: f64,
-        r: &ReferenceSample,
+        (r, reference_angles): (&ReferenceSample, &SegmentAngles),
         q: &Vector2<f64>,
         qd: &Vector2<f64>,
     ) -> (Vector2<f64>, Vector2<f64>) {
@@ -366,7 +368,9 @@ impl<P: TipPath> TrackingController<P> {
                 (divide_by_area(m, &tau), state.integral)
             }
             PressureLaw::FeedforwardPid { kp, ki, kd } => {
-                let mass = mass_matrix(m, &r.q);
+                // The reference generator evaluated the tip at q̄ with the model's lengths:
+                // its segment angles are the mass matrix's too.
+                let mass = mass_matrix_from(m, &r.q, reference_angles);
                 let tau = mass.m * r.qdd
                     + coriolis_from(&mass, &r.qd) * r.qd
                     + scale.elastic_and_damping(m, &r.q, &r.qd)
@@ -407,7 +411,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
     type State = TrackingState;
 
     fn desired_tip(&self, t: f64) -> Option<Vector2<f64>> {
-        Some(self.path.sample(t).position)
+        Some(self.path.position(t))
     }
 
     /// The reference starts at the measured configuration, `q̄(t0) = q0`, and converges to the
@@ -443,14 +447,14 @@ impl<P: TipPath> Controller for TrackingController<P> {
             return Err(ControlError::NonFiniteMeasurement);
         }
         let mut reference = state.reference;
-        let r = match self.tip_learning {
+        let (r, reference_angles) = match self.tip_learning {
             Some(learning) => {
                 let corrected = Corrected {
                     path: &self.path,
                     correction: &state.correction,
                     harmonics: learning.harmonics,
                 };
-                reference_advance(
+                reference_advance_at(
                     &self.model.length,
                     &self.clik,
                     &corrected,
@@ -458,7 +462,7 @@ impl<P: TipPath> Controller for TrackingController<P> {
                     t,
                 )?
             }
-            None => reference_advance(
+            None => reference_advance_at(
                 &self.model.length,
                 &self.clik,
                 &self.path,
@@ -469,7 +473,8 @@ impl<P: TipPath> Controller for TrackingController<P> {
         let dt = t - state.reference.t;
         let adaptation = self.adapt(state, dt, q, qd);
         let scale = adaptation.map_or(Multipliers::NOMINAL, |a| a.multipliers());
-        let (unsaturated, integral) = self.law_pressure(state, &scale, dt, &r, q, qd);
+        let (unsaturated, integral) =
+            self.law_pressure(state, &scale, dt, (&r, &reference_angles), q, qd);
         if !finite2(&unsaturated) {
             return Err(ControlError::NonFinitePressure);
         }

@@ -8,7 +8,7 @@
 //! [`CiliumParams::gravity`] is set (the paper has none: PDMS is near-buoyant in glycerol).
 
 use crate::drag::unit_drag_matrix;
-use crate::kinematics::{angular_jacobians, centers_of_mass};
+use crate::kinematics::{angular_jacobians, centers_of_mass, centers_of_mass_from, SegmentAngles};
 use crate::params::{CiliumParams, DampingModel};
 use core::fmt;
 use nalgebra::{Matrix2, Vector2};
@@ -63,7 +63,18 @@ pub struct MassMatrix {
 /// ```
 #[inline]
 pub fn mass_matrix(params: &CiliumParams, q: &Vector2<f64>) -> MassMatrix {
-    let coms = centers_of_mass(&params.length, q);
+    mass_matrix_from(params, q, &SegmentAngles::new(&params.length, q))
+}
+
+/// [`mass_matrix`] given the configuration's [`SegmentAngles`] (shared with the tip kinematics
+/// at the same `q`).
+#[inline(always)]
+pub fn mass_matrix_from(
+    params: &CiliumParams,
+    q: &Vector2<f64>,
+    angles: &SegmentAngles,
+) -> MassMatrix {
+    let coms = centers_of_mass_from(&params.length, q, angles);
     let omegas = angular_jacobians(&params.length);
     let mut m = Matrix2::zeros();
     let mut gradient = [Matrix2::zeros(); 2];

@@ -85,7 +85,7 @@ const SIN_OVER_T: Series = series(0, 1);
 const ONE_MINUS_COS_OVER_T2: Series = series(0, 2);
 const T_MINUS_SIN_OVER_T2: Series = series(1, 3);
 
-#[inline]
+#[inline(always)]
 fn horner(u: f64, c: &[f64; TERMS]) -> f64 {
     let mut acc = 0.0;
     let mut i = TERMS;
@@ -96,7 +96,7 @@ fn horner(u: f64, c: &[f64; TERMS]) -> f64 {
     acc
 }
 
-#[inline]
+#[inline(always)]
 fn even_series(t: f64, s: &Series) -> Jet {
     let u = t * t;
     Jet {
@@ -106,7 +106,7 @@ fn even_series(t: f64, s: &Series) -> Jet {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn odd_series(t: f64, s: &Series) -> Jet {
     let u = t * t;
     Jet {

@@ -156,6 +156,31 @@ pub fn point(length: &[f64; 2], q: &Vector2<f64>, s: f64) -> PointKinematics {
     on_segment2(&e1, s1, c1, l1, &w, q[0] * l1 + q[1] * sigma)
 }
 
+/// `(sin θ_i, cos θ_i)` of the segments' tangent angles `θ_i = q_i L_i`: the only
+/// transcendental work a function of a configuration needs, computed once so that the tip and
+/// the centres of mass at one `q` (the reference and the pressure law's mass matrix at `q̄`)
+/// share it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentAngles {
+    /// `sin θ_i`.
+    pub sin: [f64; 2],
+    /// `cos θ_i`.
+    pub cos: [f64; 2],
+}
+
+impl SegmentAngles {
+    /// The angles of configuration `q` for segment lengths `length`.
+    #[inline]
+    pub fn new(length: &[f64; 2], q: &Vector2<f64>) -> Self {
+        let (s1, c1) = sin_cos(q[0] * length[0]);
+        let (s2, c2) = sin_cos(q[1] * length[1]);
+        Self {
+            sin: [s1, s2],
+            cos: [c1, c2],
+        }
+    }
+}
+
 /// Tip `h(q)` with `J_tip`, `∂J_tip/∂q_k` and the tip angle `θ1 + θ2`.
 ///
 /// # Example
@@ -171,25 +196,56 @@ pub fn point(length: &[f64; 2], q: &Vector2<f64>, s: f64) -> PointKinematics {
 /// ```
 #[inline]
 pub fn tip(length: &[f64; 2], q: &Vector2<f64>) -> PointKinematics {
-    let (e1, s1, c1) = local_point(q[0], length[0]);
-    let (w, _, _) = local_point(q[1], length[1]);
+    tip_from(length, q, &SegmentAngles::new(length, q))
+}
+
+/// [`tip`] given the configuration's [`SegmentAngles`] (no transcendental function).
+#[inline(always)]
+pub fn tip_from(length: &[f64; 2], q: &Vector2<f64>, angles: &SegmentAngles) -> PointKinematics {
+    let (s, c) = (&angles.sin, &angles.cos);
+    let e1 = local_point_sc(q[0], length[0], s[0], c[0]);
+    let w = local_point_sc(q[1], length[1], s[1], c[1]);
     on_segment2(
         &e1,
-        s1,
-        c1,
+        s[0],
+        c[0],
         length[0],
         &w,
         q[0] * length[0] + q[1] * length[1],
     )
 }
 
+/// The tip position `h(q)` alone (no derivatives), given the configuration's [`SegmentAngles`]:
+/// what a desired or reported tip needs.
+#[inline(always)]
+pub fn tip_position_from(
+    length: &[f64; 2],
+    q: &Vector2<f64>,
+    angles: &SegmentAngles,
+) -> Vector2<f64> {
+    let (s, c) = (&angles.sin, &angles.cos);
+    let e1 = local_point_sc(q[0], length[0], s[0], c[0]).v;
+    let w = local_point_sc(q[1], length[1], s[1], c[1]).v;
+    e1 + rotate(s[0], c[0], &w)
+}
+
 /// Centres of mass of the two arcs (DESIGN.md §4), with their Jacobians. The `angle` of each is
 /// the tangent angle at the arc's midpoint, whose rate is the body's angular velocity.
 #[inline]
 pub fn centers_of_mass(length: &[f64; 2], q: &Vector2<f64>) -> [PointKinematics; 2] {
+    centers_of_mass_from(length, q, &SegmentAngles::new(length, q))
+}
+
+/// [`centers_of_mass`] given the configuration's [`SegmentAngles`].
+#[inline(always)]
+pub fn centers_of_mass_from(
+    length: &[f64; 2],
+    q: &Vector2<f64>,
+    angles: &SegmentAngles,
+) -> [PointKinematics; 2] {
     let (l1, l2) = (length[0], length[1]);
-    let (s1, c1) = sin_cos(q[0] * l1);
-    let (s2, c2) = sin_cos(q[1] * l2);
+    let (s1, c1) = (angles.sin[0], angles.cos[0]);
+    let (s2, c2) = (angles.sin[1], angles.cos[1]);
     let com1 = local_center_of_mass_sc(q[0], l1, s1, c1);
     let e1 = local_point_sc(q[0], l1, s1, c1);
     let com2 = local_center_of_mass_sc(q[1], l2, s2, c2);

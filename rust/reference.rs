@@ -13,9 +13,9 @@
 //! `q̄''` is the exact time derivative of that expression (including `dλ²/dt`), so it matches
 //! finite differences of `q̄'` everywhere, and equals the formula above where `λ = 0`.
 
-use crate::kinematics::tip;
-use crate::math::sqrt;
-use crate::trajectory::{BranchSample, PathSample, TipPath};
+use crate::kinematics::{tip_from, SegmentAngles};
+use crate::math::{exp, sqrt};
+use crate::trajectory::{BranchPoint, PathSample, TipPath};
 use nalgebra::{Matrix2, Vector2};
 
 /// Which space the reference converges in.
@@ -135,47 +135,84 @@ impl core::fmt::Display for ReferenceError {
     }
 }
 
-/// Singular values of a 2×2 `J` from `JᵀJ` and `det J` (robust for nearly singular `J`), with
-/// the unit eigenvector of `JᵀJ` for the smallest one.
+/// The eigenvalues `μ_min ≤ μ_max` of `JᵀJ` (the squared singular values of a 2×2 `J`) from
+/// `JᵀJ` and `det J`, robust for a nearly singular `J`.
 #[derive(Clone, Copy, Debug)]
-struct SmallestSingular {
+struct SingularValues {
     mu_min: f64,
     mu_max: f64,
-    v_min: Vector2<f64>,
+    /// `JᵀJ` as `(a, b, c)` = `(G11, G12, G22)`.
+    gram: (f64, f64, f64),
 }
 
-fn smallest_singular(j: &Matrix2<f64>) -> SmallestSingular {
+impl SingularValues {
+    #[inline]
+    fn of(j: &Matrix2<f64>) -> Self {
+        let g = j.transpose() * j;
+        let (a, b, c) = (g[(0, 0)], g[(0, 1)], g[(1, 1)]);
+        // The entries are ~L⁴ ≈ 1e-10 m⁴: squaring them cannot overflow or underflow.
+        let half = 0.5 * (a - c);
+        let r = sqrt(half * half + b * b);
+        let mu_max = 0.5 * (a + c) + r;
+        let det = j.determinant();
+        // μ_min = det(JᵀJ)/μ_max = det(J)²/μ_max avoids the cancellation in mean − r.
+        let mu_min = if mu_max > 0.0 {
+            det * det / mu_max
+        } else {
+            0.0
+        };
+        Self {
+            mu_min,
+            mu_max,
+            gram: (a, b, c),
+        }
+    }
+
+    /// Unit eigenvector of `JᵀJ` for `μ_min`: the larger-norm of its two equivalent forms.
+    /// Only the damped least squares near a singularity needs it.
+    #[inline]
+    fn v_min(&self) -> Vector2<f64> {
+        let (a, b, c) = self.gram;
+        let v1 = Vector2::new(b, self.mu_min - a);
+        let v2 = Vector2::new(self.mu_min - c, b);
+        let v = if v1.norm_squared() >= v2.norm_squared() {
+            v1
+        } else {
+            v2
+        };
+        let n = v.norm();
+        if n > 0.0 {
+            v / n
+        } else {
+            Vector2::new(1.0, 0.0)
+        }
+    }
+
+    /// Condition number `σ_max/σ_min = μ_max/|det J|` (∞ at a singular pose).
+    #[inline]
+    fn condition(&self) -> f64 {
+        let det_abs = sqrt(self.mu_min * self.mu_max);
+        if det_abs > 0.0 {
+            self.mu_max / det_abs
+        } else {
+            f64::INFINITY
+        }
+    }
+}
+
+/// Condition number `σ_max/σ_min = μ_max/|det J|` of a 2×2 `J` (∞ when singular), without the
+/// smallest singular value's eigenvector (what the curvature-mode reference reports).
+#[inline(always)]
+fn condition_number(j: &Matrix2<f64>) -> f64 {
     let g = j.transpose() * j;
     let (a, b, c) = (g[(0, 0)], g[(0, 1)], g[(1, 1)]);
-    // The entries are ~L⁴ ≈ 1e-10 m⁴: squaring them cannot overflow or underflow.
     let half = 0.5 * (a - c);
-    let r = sqrt(half * half + b * b);
-    let mu_max = 0.5 * (a + c) + r;
-    let det = j.determinant();
-    // μ_min = det(JᵀJ)/μ_max = det(J)²/μ_max avoids the cancellation in mean − r.
-    let mu_min = if mu_max > 0.0 {
-        det * det / mu_max
+    let mu_max = 0.5 * (a + c) + sqrt(half * half + b * b);
+    let det_abs = j.determinant().abs();
+    if det_abs > 0.0 {
+        mu_max / det_abs
     } else {
-        0.0
-    };
-    // Eigenvector of μ_min: the larger-norm of the two equivalent forms.
-    let v1 = Vector2::new(b, mu_min - a);
-    let v2 = Vector2::new(mu_min - c, b);
-    let v = if v1.norm_squared() >= v2.norm_squared() {
-        v1
-    } else {
-        v2
-    };
-    let n = v.norm();
-    let v_min = if n > 0.0 {
-        v / n
-    } else {
-        Vector2::new(1.0, 0.0)
-    };
-    SmallestSingular {
-        mu_min,
-        mu_max,
-        v_min,
+        f64::INFINITY
     }
 }
 
@@ -203,14 +240,27 @@ pub fn clik_rates<P: TipPath + ?Sized>(
     t: f64,
     q: &Vector2<f64>,
 ) -> ReferenceSample {
+    clik_rates_at(length, cfg, path, t, q, &SegmentAngles::new(length, q))
+}
+
+/// [`clik_rates`] given `q̄`'s [`SegmentAngles`].
+#[inline(always)]
+fn clik_rates_at<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    t: f64,
+    q: &Vector2<f64>,
+    angles: &SegmentAngles,
+) -> ReferenceSample {
     let x: PathSample = path.sample(t);
-    let k = tip(length, q);
+    let k = tip_from(length, q, angles);
     let j = k.jacobian;
     let jt = j.transpose();
     let err = x.position - k.position;
     let u = x.velocity + err * cfg.kappa;
 
-    let sing = smallest_singular(&j);
+    let sing = SingularValues::of(&j);
     let sigma_ref = 0.5 * (length[0] + length[1]) * (length[0] + length[1]);
     let lambda_max = cfg.singular_threshold * sigma_ref;
     let mu_thr = lambda_max * lambda_max;
@@ -225,24 +275,22 @@ pub fn clik_rates<P: TipPath + ?Sized>(
 
     let jdot = k.jacobian_derivative(&qd);
     let gdot0 = jdot.transpose() * j + jt * jdot;
-    let damping_rate = ddamping_dmu * sing.v_min.dot(&(gdot0 * sing.v_min));
+    let damping_rate = if ddamping_dmu == 0.0 {
+        0.0
+    } else {
+        let v_min = sing.v_min();
+        ddamping_dmu * v_min.dot(&(gdot0 * v_min))
+    };
     let udot = x.acceleration + (x.velocity - j * qd) * cfg.kappa;
     let rhs = jdot.transpose() * u + jt * udot - (gdot0 + Matrix2::identity() * damping_rate) * qd;
     let qdd = solve2(&g, &rhs);
-
-    let det_abs = sqrt(sing.mu_min * sing.mu_max);
-    let condition = if det_abs > 0.0 {
-        sing.mu_max / det_abs
-    } else {
-        f64::INFINITY
-    };
     ReferenceSample {
         q: *q,
         qd,
         qdd,
         tip_desired: x.position,
         tip: k.position,
-        condition,
+        condition: sing.condition(),
         damping,
     }
 }
@@ -294,12 +342,24 @@ pub fn clik_advance<P: TipPath + ?Sized>(
     state: &mut ClikState,
     t: f64,
 ) -> Result<ReferenceSample, ReferenceError> {
+    clik_advance_at(length, cfg, path, state, t).map(|(r, _)| r)
+}
+
+/// [`clik_advance`], with the [`SegmentAngles`] of the returned `q̄`.
+#[inline(always)]
+fn clik_advance_at<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    state: &mut ClikState,
+    t: f64,
+) -> Result<(ReferenceSample, SegmentAngles), ReferenceError> {
     let span = t - state.t;
     if span.is_nan() || span < 0.0 {
         return Err(ReferenceError::TimeWentBackwards);
     }
     if span == 0.0 {
-        return Ok(state.sample);
+        return Ok((state.sample, SegmentAngles::new(length, &state.sample.q)));
     }
     let steps_f = libm::ceil(span / cfg.max_step);
     if steps_f.is_nan() || steps_f > cfg.max_substeps as f64 {
@@ -320,56 +380,52 @@ pub fn clik_advance<P: TipPath + ?Sized>(
         } else {
             t_start + h * (n + 1) as f64
         };
-        let r = clik_rates(length, cfg, path, t_next, &q_next);
+        let angles = SegmentAngles::new(length, &q_next);
+        let r = clik_rates_at(length, cfg, path, t_next, &q_next, &angles);
         *state = ClikState {
             t: t_next,
             sample: r,
             offset: Vector2::zeros(),
         };
-        sample = Some(r);
+        sample = Some((r, angles));
     }
     match sample {
-        Some(r)
-            if r.q
-                .iter()
-                .chain(r.qd.iter())
-                .chain(r.qdd.iter())
-                .all(|v| v.is_finite()) =>
-        {
-            Ok(r)
-        }
+        Some((r, angles)) if finite_sample(&r) => Ok((r, angles)),
         _ => Err(ReferenceError::NonFinite),
     }
 }
 
-/// The reference at `q̄ = q_b − e`, `q̄' = q_b' + κ e`, `q̄'' = q_b'' − κ² e` (curvature mode),
-/// with the tip, desired tip and condition number for reporting.
 #[inline]
-fn branch_sample<P: TipPath + ?Sized>(
+fn finite_sample(r: &ReferenceSample) -> bool {
+    r.q.iter()
+        .chain(r.qd.iter())
+        .chain(r.qdd.iter())
+        .all(|v| v.is_finite())
+}
+
+/// The reference at `q̄ = q_b − e`, `q̄' = q_b' + κ e`, `q̄'' = q_b'' − κ² e` (curvature mode),
+/// with the tip, desired tip and condition number for reporting, and `q̄`'s [`SegmentAngles`].
+#[inline(always)]
+fn branch_sample(
     length: &[f64; 2],
     cfg: &ClikConfig,
-    path: &P,
-    t: f64,
-    b: &BranchSample,
+    point: &BranchPoint,
     e: &Vector2<f64>,
-) -> ReferenceSample {
+) -> (ReferenceSample, SegmentAngles) {
+    let b = &point.branch;
     let q = b.q - e;
-    let k = tip(length, &q);
-    let sing = smallest_singular(&k.jacobian);
-    let det_abs = sqrt(sing.mu_min * sing.mu_max);
-    ReferenceSample {
+    let angles = SegmentAngles::new(length, &q);
+    let k = tip_from(length, &q, &angles);
+    let r = ReferenceSample {
         q,
         qd: b.qd + e * cfg.kappa,
         qdd: b.qdd - e * (cfg.kappa * cfg.kappa),
-        tip_desired: path.sample(t).position,
+        tip_desired: point.tip,
         tip: k.position,
-        condition: if det_abs > 0.0 {
-            sing.mu_max / det_abs
-        } else {
-            f64::INFINITY
-        },
+        condition: condition_number(&k.jacobian),
         damping: 0.0,
-    }
+    };
+    (r, angles)
 }
 
 /// Starts the reference at `q̄(t0) = q0` in the mode of `cfg` (curvature mode needs a path with
@@ -381,10 +437,14 @@ pub fn reference_start<P: TipPath + ?Sized>(
     t0: f64,
     q0: &Vector2<f64>,
 ) -> (ClikState, ReferenceSample) {
-    match (cfg.mode, path.curvature(t0)) {
-        (ReferenceMode::Curvature, Some(b)) => {
-            let e = b.q - q0;
-            let r = branch_sample(length, cfg, path, t0, &b, &e);
+    let point = match cfg.mode {
+        ReferenceMode::Curvature => path.branch_point(t0),
+        ReferenceMode::Tip => None,
+    };
+    match point {
+        Some(point) => {
+            let e = point.branch.q - q0;
+            let (r, _) = branch_sample(length, cfg, &point, &e);
             (
                 ClikState {
                     t: t0,
@@ -401,6 +461,7 @@ pub fn reference_start<P: TipPath + ?Sized>(
 /// Advances the reference to time `t` in the mode of `cfg`. In curvature mode the offset
 /// from the branch decays exactly, `e(t) = e(t0) e^{−κ (t − t0)}`: one path evaluation for any
 /// interval (bounded work, no sub-steps).
+#[inline]
 pub fn reference_advance<P: TipPath + ?Sized>(
     length: &[f64; 2],
     cfg: &ClikConfig,
@@ -408,25 +469,32 @@ pub fn reference_advance<P: TipPath + ?Sized>(
     state: &mut ClikState,
     t: f64,
 ) -> Result<ReferenceSample, ReferenceError> {
+    reference_advance_at(length, cfg, path, state, t).map(|(r, _)| r)
+}
+
+/// [`reference_advance`], with the [`SegmentAngles`] of the returned `q̄` (what the pressure
+/// law's mass matrix at `q̄` shares).
+#[inline(always)]
+pub(crate) fn reference_advance_at<P: TipPath + ?Sized>(
+    length: &[f64; 2],
+    cfg: &ClikConfig,
+    path: &P,
+    state: &mut ClikState,
+    t: f64,
+) -> Result<(ReferenceSample, SegmentAngles), ReferenceError> {
     if cfg.mode == ReferenceMode::Tip {
-        return clik_advance(length, cfg, path, state, t);
+        return clik_advance_at(length, cfg, path, state, t);
     }
-    let Some(b) = path.curvature(t) else {
-        return clik_advance(length, cfg, path, state, t);
+    let Some(point) = path.branch_point(t) else {
+        return clik_advance_at(length, cfg, path, state, t);
     };
     let span = t - state.t;
     if span.is_nan() || span < 0.0 {
         return Err(ReferenceError::TimeWentBackwards);
     }
-    let e = state.offset * libm::exp(-cfg.kappa * span);
-    let r = branch_sample(length, cfg, path, t, &b, &e);
-    if !(r
-        .q
-        .iter()
-        .chain(r.qd.iter())
-        .chain(r.qdd.iter())
-        .all(|v| v.is_finite()))
-    {
+    let e = state.offset * exp(-cfg.kappa * span);
+    let (r, angles) = branch_sample(length, cfg, &point, &e);
+    if !finite_sample(&r) {
         return Err(ReferenceError::NonFinite);
     }
     *state = ClikState {
@@ -434,5 +502,5 @@ pub fn reference_advance<P: TipPath + ?Sized>(
         sample: r,
         offset: e,
     };
-    Ok(r)
+    Ok((r, angles))
 }

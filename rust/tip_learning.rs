@@ -21,7 +21,7 @@
 
 use crate::kinematics::tip;
 use crate::math::sin_cos;
-use crate::trajectory::{BranchSample, PathSample, TipPath};
+use crate::trajectory::{BranchPoint, BranchSample, PathSample, PhaseSample, TipPath};
 use nalgebra::Vector2;
 
 /// Most harmonics a correction can hold (besides its mean).
@@ -70,10 +70,22 @@ impl TipCorrection {
         phi: f64,
         w: f64,
     ) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
+        let (s1, c1) = sin_cos(phi);
+        self.eval_sc(harmonics, s1, c1, w)
+    }
+
+    /// [`TipCorrection::eval`] given `(sin φ, cos φ)` (shared with the branch's series).
+    #[inline]
+    pub fn eval_sc(
+        &self,
+        harmonics: usize,
+        s1: f64,
+        c1: f64,
+        w: f64,
+    ) -> (Vector2<f64>, Vector2<f64>, Vector2<f64>) {
         let mut q = self.cos[0];
         let mut qd = Vector2::zeros();
         let mut qdd = Vector2::zeros();
-        let (s1, c1) = sin_cos(phi);
         let (mut sk, mut ck) = (s1, c1);
         for j in 1..=harmonics.min(MAX_TIP_HARMONICS) {
             let jw = j as f64 * w;
@@ -195,6 +207,32 @@ impl<P: TipPath + ?Sized> TipPath for Corrected<'_, P> {
             qd: b.qd + dqd,
             qdd: b.qdd + dqdd,
         })
+    }
+
+    #[inline]
+    fn position(&self, t: f64) -> Vector2<f64> {
+        self.path.position(t)
+    }
+
+    /// The path's branch point with the correction added, sharing the path's phase `sin_cos`.
+    #[inline]
+    fn branch_point(&self, t: f64) -> Option<BranchPoint> {
+        let mut p = self.path.branch_point(t)?;
+        let phase = match p.phase {
+            Some(phase) => phase,
+            None => {
+                let (phi, w) = self.path.phase(t)?;
+                PhaseSample::new(phi, w)
+            }
+        };
+        let (dq, dqd, dqdd) =
+            self.correction
+                .eval_sc(self.harmonics, phase.sin, phase.cos, phase.rate);
+        p.branch.q += dq;
+        p.branch.qd += dqd;
+        p.branch.qdd += dqdd;
+        p.phase = Some(phase);
+        Some(p)
     }
 
     #[inline]

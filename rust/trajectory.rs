@@ -7,7 +7,7 @@
 //! requested area ratio — the paper's "approximately 10% larger" loop.
 
 use crate::branch::{fit_branch, loop_size, BranchError};
-use crate::kinematics::tip;
+use crate::kinematics::{tip, tip_position_from, SegmentAngles};
 use crate::math::{sin_cos, sqrt};
 use core::f64::consts::PI;
 use core::fmt;
@@ -38,10 +38,66 @@ pub struct BranchSample {
     pub qdd: Vector2<f64>,
 }
 
+/// A periodic path's phase at one time with its sine and cosine, so that every harmonic series
+/// evaluated at that time (the branch, a learnt correction) shares one `sin_cos`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhaseSample {
+    /// `φ` (rad).
+    pub phi: f64,
+    /// `dφ/dt` (rad/s).
+    pub rate: f64,
+    /// `sin φ`.
+    pub sin: f64,
+    /// `cos φ`.
+    pub cos: f64,
+}
+
+impl PhaseSample {
+    /// The phase `phi` (rad) advancing at `rate` (rad/s).
+    #[inline]
+    pub fn new(phi: f64, rate: f64) -> Self {
+        let (sin, cos) = sin_cos(phi);
+        Self {
+            phi,
+            rate,
+            sin,
+            cos,
+        }
+    }
+}
+
+/// What the curvature-space reference needs from a path at one time, in one evaluation: the
+/// branch, the desired tip position (for reporting) and the phase it was evaluated at.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BranchPoint {
+    /// The branch's curvatures and their rates.
+    pub branch: BranchSample,
+    /// The desired tip position `x̄(t)` (m).
+    pub tip: Vector2<f64>,
+    /// The phase, for periodic paths (`None` otherwise).
+    pub phase: Option<PhaseSample>,
+}
+
 /// Anything that gives a desired tip position with two time derivatives.
 pub trait TipPath {
     /// The desired tip state at time `t` (s).
     fn sample(&self, t: f64) -> PathSample;
+
+    /// The desired tip position alone at time `t` (what tracking errors are measured against);
+    /// paths override it when the position is cheaper than the whole [`PathSample`].
+    fn position(&self, t: f64) -> Vector2<f64> {
+        self.sample(t).position
+    }
+
+    /// The branch and the desired tip at time `t` (`None` for paths without a branch);
+    /// paths override it to share work between the two.
+    fn branch_point(&self, t: f64) -> Option<BranchPoint> {
+        Some(BranchPoint {
+            branch: self.curvature(t)?,
+            tip: self.position(t),
+            phase: None,
+        })
+    }
 
     /// The curvatures that trace the path on its reachable branch, for paths that know them
     /// (see [`crate::branch`]); `None` otherwise.
@@ -107,6 +163,27 @@ impl FourierCurve {
     #[inline]
     pub fn eval(&self, phi: f64) -> CurvePoint {
         let (s1, c1) = sin_cos(phi);
+        self.eval_sc(s1, c1)
+    }
+
+    /// `c(φ)` alone, given `(sin φ, cos φ)`.
+    #[inline]
+    pub fn value_sc(&self, s1: f64, c1: f64) -> Vector2<f64> {
+        let (mut sk, mut ck) = (s1, c1);
+        let mut value = Vector2::new(self.mean[0], self.mean[1]);
+        for k in 0..self.order.min(MAX_HARMONICS) {
+            value += Vector2::new(self.cos[k][0], self.cos[k][1]) * ck
+                + Vector2::new(self.sin[k][0], self.sin[k][1]) * sk;
+            let next_s = sk * c1 + ck * s1;
+            ck = ck * c1 - sk * s1;
+            sk = next_s;
+        }
+        value
+    }
+
+    /// [`FourierCurve::eval`] given `(sin φ, cos φ)`.
+    #[inline]
+    pub fn eval_sc(&self, s1: f64, c1: f64) -> CurvePoint {
         let (mut sk, mut ck) = (s1, c1);
         let mut value = Vector2::new(self.mean[0], self.mean[1]);
         let mut d1 = Vector2::zeros();
@@ -156,6 +233,20 @@ impl LoopShape {
                     d1: k.jacobian * q.d1,
                     d2: k.jacobian * q.d2 + jdot * q.d1,
                 }
+            }
+        }
+    }
+}
+
+impl LoopShape {
+    /// Unscaled tip position alone at the phase whose `(sin, cos)` is given.
+    #[inline]
+    fn position_sc(&self, s1: f64, c1: f64) -> Vector2<f64> {
+        match self {
+            Self::Cartesian(c) => c.value_sc(s1, c1),
+            Self::Curvature { curve, length } => {
+                let q = curve.value_sc(s1, c1);
+                tip_position_from(length, &q, &SegmentAngles::new(length, &q))
             }
         }
     }
@@ -414,6 +505,12 @@ impl TipLoop {
         &self.shape
     }
 
+    /// An unscaled tip position scaled about the centroid.
+    #[inline]
+    fn scaled(&self, x: Vector2<f64>) -> Vector2<f64> {
+        self.centroid + (x - self.centroid) * self.scale
+    }
+
     /// Tip position at phase `φ` (no time dependence), for plotting and metrics.
     pub fn point_at_phase(&self, phi: f64) -> Vector2<f64> {
         let c = self.shape.eval(phi);
@@ -431,6 +528,31 @@ impl TipPath for TipLoop {
             velocity: c.d1 * (self.scale * w),
             acceleration: c.d2 * (self.scale * w * w),
         }
+    }
+
+    #[inline]
+    fn position(&self, t: f64) -> Vector2<f64> {
+        let w = 2.0 * PI * self.frequency;
+        let (s, c) = sin_cos(w * t + self.phase);
+        self.scaled(self.shape.position_sc(s, c))
+    }
+
+    /// One `sin_cos` of the phase for the branch and the desired tip; the tip's position only.
+    #[inline]
+    fn branch_point(&self, t: f64) -> Option<BranchPoint> {
+        let b = self.branch.as_ref()?;
+        let w = 2.0 * PI * self.frequency;
+        let phase = PhaseSample::new(w * t + self.phase, w);
+        let c = b.curve.eval_sc(phase.sin, phase.cos);
+        Some(BranchPoint {
+            branch: BranchSample {
+                q: c.value,
+                qd: c.d1 * w,
+                qdd: c.d2 * (w * w),
+            },
+            tip: self.scaled(self.shape.position_sc(phase.sin, phase.cos)),
+            phase: Some(phase),
+        })
     }
 
     #[inline]

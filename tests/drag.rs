@@ -155,12 +155,17 @@ fn diagonal_fit_captures_the_diagonal_of_the_full_drag() {
     let p = CiliumParams::nominal();
     let q_max = [p.operating_curvature(0), p.operating_curvature(1)];
     let fit = fit_diagonal_damping(&p.length, p.drag_coefficient, q_max);
-    // The shipped default is this fit.
+    // The shipped default is this fit (to 1e-12: the quadratic coefficients are least-squares
+    // differences that amplify the quadrature's rounding; changing the sin/cos implementation
+    // moves d0,2 by 1.3e-13).
     for i in 0..2 {
         for k in 0..3 {
             assert!(
-                (fit[i][k] - p.damping[i][k]).abs() <= 1e-13 * fit[i][k].abs(),
-                "damping[{i}][{k}]"
+                (fit[i][k] - p.damping[i][k]).abs() <= 1e-12 * fit[i][k].abs(),
+                "damping[{i}][{k}]: {} vs {} ({:e})",
+                fit[i][k],
+                p.damping[i][k],
+                (fit[i][k] - p.damping[i][k]) / fit[i][k]
             );
         }
     }

@@ -179,3 +179,28 @@ fn body_angular_velocity_is_the_midpoint_tangent_rate() {
         assert_relative_eq!(w[i].dot(&qd), rate, max_relative = 1e-9);
     }
 }
+
+/// The position-only tip (what desired and reported tips use) is the tip of the full kinematics
+/// and of the backbone at `s = L1 + L2`, through the straight pose and the kernels' switch.
+#[test]
+fn position_only_tip_is_the_tip() {
+    use cilia::kinematics::{tip_position_from, SegmentAngles};
+    for &(a, b) in &[
+        (0.0, 0.0),
+        (1e-9, -3e-7),
+        (1.0 / L[0], -1.0 / L[1]),
+        (450.0, 160.0),
+        (-900.0, 700.0),
+        (2.9 / L[0], 0.3),
+    ] {
+        let q = Vector2::new(a, b);
+        let x = tip_position_from(&L, &q, &SegmentAngles::new(&L, &q));
+        assert_relative_eq!(x, tip(&L, &q).position, max_relative = 1e-15);
+        assert_relative_eq!(
+            x,
+            point(&L, &q, L[0] + L[1]).position,
+            max_relative = 1e-13,
+            epsilon = 1e-18
+        );
+    }
+}

@@ -279,3 +279,64 @@ fn metrics_helpers_follow_their_definitions() {
     assert_eq!(convergence_time(&t, &err, 1.0), Some(4.0));
     assert_eq!(convergence_time(&t, &[2.0, 2.0], 1.0), None);
 }
+
+/// The shared-work evaluations (one phase `sin_cos`, position-only kinematics) against the full
+/// ones they stand in for: the same numbers to rounding, for both shapes, scaled and at several
+/// phases, with and without a learnt correction on top.
+#[test]
+fn fused_path_evaluations_agree_with_the_full_ones() {
+    use cilia::tip_learning::{Corrected, TipCorrection};
+    let cartesian = TipLoop::new(
+        LoopShape::Cartesian(FourierCurve::ellipse(
+            [1.5e-3, 6e-3],
+            [1e-3, 2e-4],
+            [3e-4, -5e-4],
+        )),
+        0.7,
+        0.3,
+    )
+    .unwrap()
+    .with_branch(L, Vector2::new(600.0, 200.0))
+    .unwrap();
+    let curvature = TipLoop::new(
+        LoopShape::Curvature {
+            curve: rich_curve(),
+            length: L,
+        },
+        1.3,
+        -0.4,
+    )
+    .unwrap()
+    .with_area_ratio(1.1)
+    .unwrap();
+    let mut correction = TipCorrection::default();
+    correction.cos[0] = Vector2::new(3.0, -2.0);
+    correction.cos[1] = Vector2::new(1.5, 0.5);
+    correction.sin[2] = Vector2::new(-0.7, 2.5);
+    for path in [cartesian, curvature] {
+        let corrected = Corrected {
+            path: &path,
+            correction: &correction,
+            harmonics: 3,
+        };
+        for k in 0..17 {
+            let t = 0.123 * k as f64 + 1e3 * (k % 3) as f64;
+            let x = path.sample(t).position;
+            assert_relative_eq!(path.position(t), x, max_relative = 1e-13);
+            for (fused, full) in [
+                (path.branch_point(t).unwrap(), path.curvature(t).unwrap()),
+                (
+                    corrected.branch_point(t).unwrap(),
+                    corrected.curvature(t).unwrap(),
+                ),
+            ] {
+                assert_relative_eq!(fused.tip, x, max_relative = 1e-13);
+                assert_relative_eq!(fused.branch.q, full.q, max_relative = 1e-13);
+                assert_relative_eq!(fused.branch.qd, full.qd, max_relative = 1e-12);
+                assert_relative_eq!(fused.branch.qdd, full.qdd, max_relative = 1e-12);
+                let phase = fused.phase.unwrap();
+                assert_relative_eq!(phase.phi, path.phase(t).unwrap().0, max_relative = 1e-15);
+            }
+        }
+    }
+}
