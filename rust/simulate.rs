@@ -747,6 +747,44 @@ pub fn simulate_batch_cancellable<C: Controller + Sync>(
     }
 }
 
+/// [`simulate_batch_cancellable`] keeping only what `measure` makes of each run's record (its
+/// [`Metrics`], in practice): a record lives only while it is measured, so a batch holds one
+/// record per thread however many runs it has (Monte Carlo studies). A failed run's error keeps
+/// its kind and message but not its partial record.
+pub fn simulate_batch_measured<C, M, F>(
+    jobs: &[(CiliumParams, C, State)],
+    cfg: &SimulationConfig,
+    cancel: &AtomicBool,
+    measure: F,
+) -> Vec<Result<M, Box<SimulationError>>>
+where
+    C: Controller + Sync,
+    M: Send,
+    F: Fn(&C, &Trajectory) -> M + Sync,
+{
+    let run = |(plant, controller, x0): &(CiliumParams, C, State)| {
+        simulate_observed(plant, controller, *x0, cfg, |_| {
+            !cancel.load(Ordering::Relaxed)
+        })
+        .map(|tr| measure(controller, &tr))
+        .map_err(|mut e| {
+            e.partial = Trajectory {
+                samples: Vec::new(),
+            };
+            e
+        })
+    };
+    #[cfg(feature = "parallel")]
+    {
+        use rayon::prelude::*;
+        jobs.par_iter().map(run).collect()
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        jobs.iter().map(run).collect()
+    }
+}
+
 /// Measures of one run (DESIGN.md; the paper's Figs. 5–6).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Metrics {

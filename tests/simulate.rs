@@ -2,7 +2,8 @@
 
 use cilia::integrate::{stable_step, State};
 use cilia::simulate::{
-    simulate, simulate_batch, ControlTiming, SimulationConfig, SimulationErrorKind,
+    simulate, simulate_batch, simulate_batch_measured, ControlTiming, SimulationConfig,
+    SimulationErrorKind,
 };
 use cilia::{CiliumParams, DampingModel, TrapezoidWave};
 use nalgebra::Vector2;
@@ -160,6 +161,23 @@ fn batch_runs_equal_single_runs() {
         let single = simulate(p, w, *x0, &cfg).unwrap();
         assert_eq!(&single, b.as_ref().unwrap());
     }
+    // The measured batch keeps what the measure makes of the same records, nothing else; a
+    // failed run keeps its kind without its partial record.
+    let measure = |_: &TrapezoidWave, tr: &cilia::simulate::Trajectory| tr.metrics(0.5, None, 0.0);
+    let cancel = std::sync::atomic::AtomicBool::new(false);
+    let measured = simulate_batch_measured(&jobs, &cfg, &cancel, measure);
+    for (m, b) in measured.iter().zip(&batch) {
+        assert_eq!(
+            *m.as_ref().unwrap(),
+            b.as_ref().unwrap().metrics(0.5, None, 0.0)
+        );
+    }
+    let mut broken = jobs[0].clone();
+    broken.0.stiffness[0] = -1.0;
+    let failed = simulate_batch_measured(&[broken], &cfg, &cancel, measure);
+    let e = failed[0].as_ref().unwrap_err();
+    assert!(matches!(e.kind, SimulationErrorKind::InvalidParams(_)));
+    assert!(e.partial.samples.is_empty());
 }
 
 #[test]

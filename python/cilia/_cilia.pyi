@@ -208,6 +208,8 @@ def simulate(
     progress: Callable[[float], Any] | None = None,
     memory_budget: int = ...,
     chunk: tuple[int, Callable[[dict[str, Any]], Any]] | None = None,
+    max_saturation: float = 1.0,
+    integrator: Literal["rk4", "ros2"] = "rk4",
 ) -> dict[str, Any]: ...
 def simulate_batch(
     plants: Sequence[ParamsDict],
@@ -223,6 +225,9 @@ def simulate_batch(
     x0: Sequence[float] | None = None,
     period: float | None = None,
     memory_budget: int = ...,
+    max_saturation: float = 1.0,
+    integrator: Literal["rk4", "ros2"] = "rk4",
+    records: bool = True,
 ) -> list[dict[str, Any]]: ...
 def loop_pressure_range(
     params: ParamsDict, path: TipLoop

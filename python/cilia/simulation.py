@@ -37,6 +37,7 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "DEFAULT_MEMORY_BUDGET",
+    "INTEGRATORS",
     "Controller",
     "Metrics",
     "SimulationError",
@@ -638,6 +639,11 @@ class SimulationResult:
         Measures over the last full ``period``.
     period : float
         Cycle used for the metrics (s).
+    integrator : str or None
+        How the plant was integrated: ``'rk4'`` or ``'ros2'`` (see :func:`simulate`);
+        ``None`` for plants integrated elsewhere (the rod).
+    dt : float or None
+        The plant step it used (s).
     """
 
     time: Array
@@ -659,6 +665,8 @@ class SimulationResult:
     q_estimate: Array | None = None
     stiffness_scale: Array | None = None
     damping_scale: Array | None = None
+    integrator: str | None = None
+    dt: float | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimulationResult:
@@ -666,7 +674,14 @@ class SimulationResult:
         metrics = Metrics.from_dict(d["metrics"]) if "metrics" in d else None
         kwargs = {k: d.get(k) for k in _ARRAYS}
         period = float(d.get("period", 0.0) or 0.0)
-        return cls(**kwargs, metrics=metrics, period=period)
+        dt = d.get("dt")
+        return cls(
+            **kwargs,
+            metrics=metrics,
+            period=period,
+            integrator=d.get("integrator"),
+            dt=None if dt is None else float(dt),
+        )
 
     def __iter__(self) -> Iterator[Array]:
         return iter((self.time, self.q, self.pressure))
@@ -784,6 +799,60 @@ def _steps(period: float | None, dt: float, name: str) -> int:
     return n
 
 
+INTEGRATORS = ("auto", "rk4", "ros2")
+"""The plant integrators :func:`simulate` and :func:`simulate_batch` accept."""
+
+DEFAULT_DT = 5e-5
+"""RK4's default step (s): below the default cilium's explicit-stability limit (~6.8e-5 s)."""
+
+ROS2_DEFAULT_DT = 1e-3
+"""ROS2's default step (s), when no control or pressure period gives one: the 1-kHz loop."""
+
+
+def _integrator(
+    integrator: str,
+    dt: float | None,
+    timing: str,
+    valve_time_constant: float,
+    period: float | None,
+    record_period: float | None,
+    laws: Sequence[str] = (),
+) -> tuple[str, float]:
+    """Resolves ``integrator`` and ``dt`` (see :func:`simulate`): ``(name, dt)``.
+
+    ``'auto'`` takes ROS2 at ``period`` (the control or pressure period) when the user gave no
+    ``dt``, the run is sampled with ideal valves, ``record_period`` is a whole multiple of it
+    and no controller in ``laws`` is the paper's computed torque; RK4 at ``dt`` (default
+    :data:`DEFAULT_DT`) otherwise, which keeps every run that names its step the RK4 run it
+    was. The paper's law steers through ``M v`` alone, so what it does under a held pressure
+    lives in the plant's ~25-µs velocity relaxation, which ROS2 at 1 ms damps instead of
+    resolving: its swept area there differs from RK4's by 8–20% (measured at 0.1–1 Hz).
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+    ros2_applies = timing == "sampled" and valve_time_constant == 0.0
+    if integrator == "rk4":
+        return "rk4", _check.positive(DEFAULT_DT if dt is None else dt, "dt")
+    if integrator == "ros2":
+        if not ros2_applies:
+            raise ValueError(
+                "integrator 'ros2' needs timing='sampled' and valve_time_constant=0; "
+                "use 'rk4' for continuous control or valve dynamics"
+            )
+        step = dt if dt is not None else (period if period is not None else ROS2_DEFAULT_DT)
+        return "ros2", _check.positive(step, "dt")
+    if dt is None and period is not None and ros2_applies and "paper" not in laws:
+        period = _check.positive(period, "control_period")
+        if record_period is None or _whole_multiple(record_period, period):
+            return "ros2", period
+    return "rk4", _check.positive(DEFAULT_DT if dt is None else dt, "dt")
+
+
+def _whole_multiple(value: float, step: float) -> bool:
+    n = round(value / step)
+    return n >= 1 and abs(n * step - value) <= 1e-9 * max(value, step)
+
+
 def _progress_callback(progress: bool | Callable[[float], Any], label: str):
     if callable(progress):
         return progress, None
@@ -829,7 +898,7 @@ def simulate(
     plant: CiliumParams | None = None,
     *,
     duration: float,
-    dt: float = 5e-5,
+    dt: float | None = None,
     pressure: Trapezoid | Callable[[float], ArrayLike] | ArrayLike | None = None,
     pressure_step: float | None = None,
     controller: Controller | None = None,
@@ -843,16 +912,29 @@ def simulate(
     memory_budget: int | None = None,
     stream_to: str | Path | None = None,
     max_saturation: float = MAX_SATURATION,
+    integrator: str = "auto",
 ) -> SimulationResult:
-    """Simulates the built-in plant (RK4 at ``dt``) driven open or closed loop.
+    """Simulates the built-in plant driven open or closed loop.
 
     Parameters
     ----------
     plant : CiliumParams, optional
         The simulated cilium (default: the shipped default).
-    duration, dt : float
-        Simulated time and RK4 step (s). The default cilium needs ``dt <= 5.4e-5`` s for
-        sampled control; an unstable step is diagnosed with the step that would work.
+    duration : float
+        Simulated time (s).
+    dt : float, optional
+        Plant step (s). For RK4 (default 5e-5 s) the default cilium needs ``dt <= 5.4e-5`` s
+        with sampled control; an unstable step is diagnosed with the step that would work.
+    integrator : {'auto', 'rk4', 'ros2'}
+        How the plant advances. ``'rk4'``: classical RK4 at ``dt``, the paper's reference.
+        ``'ros2'``: the L-stable Rosenbrock step of the core, which takes the control period
+        itself as its step (sampled control and ideal valves only; ``dt`` defaults to
+        ``control_period``, or ``pressure_step`` open loop, or 1 ms): 10–15× faster, and
+        within the tolerances stated in the README of RK4 at a small step. ``'auto'``
+        (default): ROS2 at the control (or pressure) period when ``dt`` is not given, the
+        timing is sampled, valves are ideal, ``record_period`` is a multiple of that period
+        and the law is not the paper's (whose sampled behaviour lives in the fast mode ROS2
+        damps); RK4 otherwise. The result's ``integrator`` and ``dt`` say which was used.
     pressure : Trapezoid, callable or (M, 2) array, optional
         Open-loop input: a trapezoid, a function ``f(t) -> (P1, P2)`` sampled every
         ``pressure_step`` (default ``control_period`` or ``dt``), or samples every
@@ -894,12 +976,21 @@ def simulate(
     plant = plant if plant is not None else CiliumParams.default()
     if not isinstance(plant, CiliumParams):
         raise ValueError("plant must be a cilia.CiliumParams")
-    dt = _check.positive(dt, "dt")
     duration = _check.positive(duration, "duration")
     period = None if period is None else _check.positive(period, "period")
     valve_time_constant = _check.number(valve_time_constant, "valve_time_constant")
     if not isinstance(timing, str):
         raise ValueError(f"timing must be 'sampled' or 'continuous', got {timing!r}")
+    step_period = control_period if controller is not None else pressure_step
+    integrator, dt = _integrator(
+        integrator,
+        dt,
+        timing,
+        valve_time_constant,
+        step_period,
+        record_period,
+        () if controller is None else (controller.law,),
+    )
     budget = _budget(memory_budget)
     control_every = _steps(control_period, dt, "control_period")
     record_every = _steps(record_period, dt, "record_period")
@@ -940,6 +1031,7 @@ def simulate(
             progress=callback,
             memory_budget=budget,
             max_saturation=_check.number(max_saturation, "max_saturation", finite=False),
+            integrator=integrator,
             **kwargs,
         )
         ok = True
@@ -995,7 +1087,7 @@ def simulate_batch(
     plants: Sequence[CiliumParams],
     *,
     duration: float,
-    dt: float = 5e-5,
+    dt: float | None = None,
     controllers: Sequence[Controller] | None = None,
     pressure: Trapezoid | None = None,
     timing: str = "sampled",
@@ -1007,23 +1099,32 @@ def simulate_batch(
     on_error: str = "raise",
     memory_budget: int | None = None,
     max_saturation: float = MAX_SATURATION,
+    integrator: str = "auto",
+    records: bool = True,
 ) -> dict[str, Any]:
     """Runs many plants in parallel (one Rust thread per core) and stacks the results.
 
     Give either one ``Controller`` per plant or one ``pressure`` trapezoid for all. Returns a
     dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
-    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``) and ``ok``
-    (a bool array). With ``on_error='nan'`` failed runs are NaN-filled instead of raising.
-    All records together must fit in ``memory_budget`` (see :func:`simulate`); runs whose valves
-    stay saturated longer than ``max_saturation`` fail (see :func:`simulate`). Ctrl-C (or
-    SIGTERM under the ``cilia`` command) stops every run within a millisecond or so and raises.
+    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``), ``ok``
+    (a bool array), and ``integrator`` and ``dt`` (how the plants were integrated; ``integrator``
+    and ``dt`` as in :func:`simulate`, where ``'auto'`` takes ROS2 at ``control_period``). With
+    ``on_error='nan'`` failed runs are NaN-filled instead of raising. All records together must
+    fit in ``memory_budget`` (see :func:`simulate`); runs whose valves stay saturated longer
+    than ``max_saturation`` fail (see :func:`simulate`). ``records=False`` keeps only each run's
+    metrics (no arrays; one record per thread in memory at a time): what Monte Carlo studies
+    need. Ctrl-C (or SIGTERM under the ``cilia`` command) stops every run within a millisecond
+    or so and raises.
     """
     if on_error not in ("raise", "nan"):
         raise ValueError(f"on_error must be 'raise' or 'nan', not {on_error!r}")
+    if not isinstance(records, bool):
+        raise ValueError(f"records must be True or False, got {records!r}")
     plants = list(plants)
     if not plants or not all(isinstance(p, CiliumParams) for p in plants):
         raise ValueError("plants must be a non-empty sequence of cilia.CiliumParams")
-    dt = _check.positive(dt, "dt")
+    if not isinstance(timing, str):
+        raise ValueError(f"timing must be 'sampled' or 'continuous', got {timing!r}")
     duration = _check.positive(duration, "duration")
     period = None if period is None else _check.positive(period, "period")
     kwargs: dict[str, Any] = {}
@@ -1032,6 +1133,15 @@ def simulate_batch(
         if not all(isinstance(c, Controller) for c in controllers):
             raise ValueError("controllers must be cilia.Controller objects")
         kwargs["controllers"] = [c._inner for c in controllers]
+    integrator, dt = _integrator(
+        integrator,
+        dt,
+        timing,
+        _check.number(valve_time_constant, "valve_time_constant"),
+        control_period if controllers is not None else None,
+        record_period,
+        [c.law for c in controllers] if controllers is not None else (),
+    )
     if pressure is not None:
         if not isinstance(pressure, Trapezoid):
             raise ValueError("pressure must be a cilia.Trapezoid for batch runs")
@@ -1048,6 +1158,8 @@ def simulate_batch(
         period=period,
         memory_budget=_budget(memory_budget),
         max_saturation=_check.number(max_saturation, "max_saturation", finite=False),
+        integrator=integrator,
+        records=records,
         **kwargs,
     )
     errors = [r.get("error") for r in raw]
@@ -1056,7 +1168,12 @@ def simulate_batch(
             if e is not None:
                 raise SimulationError(f"batch run {i}: {e}")
     good = next((r for r in raw if "error" not in r), None)
-    out: dict[str, Any] = {"errors": errors, "ok": np.array([e is None for e in errors])}
+    out: dict[str, Any] = {
+        "errors": errors,
+        "ok": np.array([e is None for e in errors]),
+        "integrator": integrator,
+        "dt": dt,
+    }
     out["metrics"] = [Metrics.from_dict(r["metrics"]) if "metrics" in r else None for r in raw]
     if good is None:
         return out

@@ -11,8 +11,9 @@ use crate::pressure::TrapezoidWave;
 use crate::reference::ReferenceSample;
 use crate::schedule::{Interpolation, PressureSchedule};
 use crate::simulate::{
-    simulate_batch_cancellable, simulate_into, simulate_observed, ControlTiming, Recorder, Sample,
-    SimulationConfig, SimulationError, SimulationErrorKind, Trajectory, MAX_SATURATION,
+    simulate_batch_cancellable, simulate_batch_measured, simulate_into, simulate_observed,
+    ControlTiming, Integrator, Recorder, Sample, SimulationConfig, SimulationError,
+    SimulationErrorKind, Trajectory, MAX_SATURATION,
 };
 use crate::trajectory::TipLoop;
 use nalgebra::Vector2;
@@ -170,6 +171,25 @@ fn saturation_limit(value: f64) -> PyResult<f64> {
     }
 }
 
+/// `"rk4"` or `"ros2"` (the Python wrapper resolves `"auto"` to one of them).
+fn integrator_from_name(name: &str) -> PyResult<Integrator> {
+    match name {
+        "rk4" => Ok(Integrator::Rk4),
+        "ros2" => Ok(Integrator::Ros2),
+        other => Err(value_error(format!(
+            "integrator must be 'rk4' or 'ros2', not '{other}'"
+        ))),
+    }
+}
+
+fn integrator_name(integrator: Integrator) -> &'static str {
+    match integrator {
+        Integrator::Rk4 => "rk4",
+        Integrator::Ros2 => "ros2",
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn config(
     duration: f64,
     dt: f64,
@@ -177,8 +197,10 @@ fn config(
     control_every: usize,
     record_every: usize,
     valve_time_constant: f64,
+    integrator: &str,
 ) -> PyResult<SimulationConfig> {
     let mut cfg = SimulationConfig::new(dt, duration);
+    cfg.integrator = integrator_from_name(integrator)?;
     cfg.control = match timing {
         "sampled" => ControlTiming::Sampled(control_every),
         "continuous" => ControlTiming::Continuous,
@@ -211,6 +233,14 @@ fn config(
     if !(valve_time_constant.is_finite() && valve_time_constant >= 0.0) {
         return Err(value_error(
             "valve_time_constant must be finite and >= 0 (s)",
+        ));
+    }
+    if cfg.integrator == Integrator::Ros2
+        && (cfg.control == ControlTiming::Continuous || valve_time_constant > 0.0)
+    {
+        return Err(value_error(
+            "integrator 'ros2' needs timing='sampled' and valve_time_constant=0; use 'rk4' \
+             for continuous control or valve dynamics",
         ));
     }
     Ok(cfg)
@@ -361,6 +391,12 @@ fn result_dict<'py>(
     }
     d.set_item("period", period)?;
     Ok(d)
+}
+
+/// What a run's result says of how it was computed.
+fn set_method(d: &Bound<'_, PyDict>, cfg: &SimulationConfig) -> PyResult<()> {
+    d.set_item("integrator", integrator_name(cfg.integrator))?;
+    d.set_item("dt", cfg.dt)
 }
 
 /// A `SimulationError` (or the original Python error, e.g. `KeyboardInterrupt`) carrying the
@@ -545,7 +581,7 @@ fn source_from_args(
 #[pyfunction]
 #[pyo3(signature = (plant, duration, dt, *, controller = None, trapezoid = None, schedule = None, timing = "sampled",
                     control_every = 1, record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, progress = None,
-                    memory_budget = DEFAULT_BUDGET, chunk = None, max_saturation = MAX_SATURATION))]
+                    memory_budget = DEFAULT_BUDGET, chunk = None, max_saturation = MAX_SATURATION, integrator = "rk4"))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
@@ -565,6 +601,7 @@ pub fn simulate<'py>(
     memory_budget: usize,
     chunk: Option<(usize, Py<PyAny>)>,
     max_saturation: f64,
+    integrator: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = params_from_dict(plant)?;
     let source = source_from_args(controller, trapezoid, schedule)?;
@@ -575,6 +612,7 @@ pub fn simulate<'py>(
         control_every,
         record_every,
         valve_time_constant,
+        integrator,
     )?;
     cfg.max_saturation = saturation_limit(max_saturation)?;
     check_period(period)?;
@@ -604,6 +642,7 @@ pub fn simulate<'py>(
             Ok(()) => {
                 let d = PyDict::new(py);
                 d.set_item("period", period.or(source.cycle().0).unwrap_or(duration))?;
+                set_method(&d, &cfg)?;
                 Ok(d)
             }
             Err(e) => Err(simulation_error(py, &e, &source, interrupt)),
@@ -623,7 +662,11 @@ pub fn simulate<'py>(
         simulate_observed(&plant, &source, x0, &cfg, observer)
     });
     match outcome {
-        Ok(tr) => result_dict(py, &tr, &source, period),
+        Ok(tr) => {
+            let d = result_dict(py, &tr, &source, period)?;
+            set_method(&d, &cfg)?;
+            Ok(d)
+        }
         Err(e) => Err(simulation_error(py, &e, &source, interrupt)),
     }
 }
@@ -660,7 +703,7 @@ fn check_control_period(source: &Source, cfg: &SimulationConfig) -> PyResult<()>
 #[pyfunction]
 #[pyo3(signature = (plants, duration, dt, *, controllers = None, trapezoid = None, timing = "sampled", control_every = 1,
                     record_every = 1, valve_time_constant = 0.0, x0 = None, period = None, memory_budget = DEFAULT_BUDGET,
-                    max_saturation = MAX_SATURATION))]
+                    max_saturation = MAX_SATURATION, integrator = "rk4", records = true))]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_batch<'py>(
     py: Python<'py>,
@@ -677,6 +720,8 @@ pub fn simulate_batch<'py>(
     period: Option<f64>,
     memory_budget: usize,
     max_saturation: f64,
+    integrator: &str,
+    records: bool,
 ) -> PyResult<Bound<'py, PyList>> {
     let plants: Vec<CiliumParams> = plants
         .iter()
@@ -708,6 +753,7 @@ pub fn simulate_batch<'py>(
         control_every,
         record_every,
         valve_time_constant,
+        integrator,
     )?;
     cfg.max_saturation = saturation_limit(max_saturation)?;
     check_period(period)?;
@@ -715,16 +761,30 @@ pub fn simulate_batch<'py>(
         check_control_period(source, &cfg)?;
     }
     let closed = matches!(sources.first(), Some(Source::Tracking(_)));
-    // Each record is held in Rust, converted, and stacked by the Python wrapper.
-    check_memory(
-        cfg.recorded_samples(),
-        plants.len(),
-        2,
-        closed,
-        sources.iter().any(Source::adaptive),
-        memory_budget,
-        dt * record_every as f64,
-    )?;
+    if records {
+        // Each record is held in Rust, converted, and stacked by the Python wrapper.
+        check_memory(
+            cfg.recorded_samples(),
+            plants.len(),
+            2,
+            closed,
+            sources.iter().any(Source::adaptive),
+            memory_budget,
+            dt * record_every as f64,
+        )?;
+    } else {
+        // Metrics only: one record per thread at a time, none converted.
+        let threads = batch_threads().min(plants.len());
+        let bytes = cfg.record_bytes() * threads as f64;
+        if bytes > memory_budget as f64 {
+            return Err(value_error(format!(
+                "one record per thread ({threads} threads) would take {:.3} GB, beyond the \
+                 memory budget of {:.3} GB: use a longer record_period",
+                bytes / 1e9,
+                memory_budget as f64 / 1e9
+            )));
+        }
+    }
     let x0 = initial_state(x0)?;
     let jobs: Vec<(CiliumParams, Source, State)> = plants
         .into_iter()
@@ -734,32 +794,20 @@ pub fn simulate_batch<'py>(
     // The batch runs on its own thread (and rayon's) while this one, holding the GIL only
     // briefly, polls for Ctrl-C/SIGTERM every 10 ms and cancels every run when one arrives.
     let cancel = AtomicBool::new(false);
-    let mut interrupt: Option<PyErr> = None;
-    let joined = std::thread::scope(|scope| {
-        let worker = scope.spawn(|| simulate_batch_cancellable(&jobs, &cfg, &cancel));
-        while !worker.is_finished() {
-            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(10)));
-            if interrupt.is_none() {
-                if let Err(e) = py.check_signals() {
-                    interrupt = Some(e);
-                    cancel.store(true, Ordering::Relaxed);
-                }
-            }
-        }
-        worker.join()
-    });
-    if let Some(e) = interrupt {
-        return Err(e);
+    if !records {
+        return measured_batch(py, &jobs, &cfg, period);
     }
-    let results = joined.map_err(|_| {
-        pyo3::exceptions::PyRuntimeError::new_err("a batch simulation thread panicked")
+    let results = run_interruptible(py, &cancel, || {
+        simulate_batch_cancellable(&jobs, &cfg, &cancel)
     })?;
-    // A signal that arrived as the batch ended is raised here, before any array is made.
-    py.check_signals()?;
     let out = PyList::empty(py);
     for ((_, source, _), r) in jobs.iter().zip(results) {
         match r {
-            Ok(tr) => out.append(result_dict(py, &tr, source, period)?)?,
+            Ok(tr) => {
+                let d = result_dict(py, &tr, source, period)?;
+                set_method(&d, &cfg)?;
+                out.append(d)?
+            }
             Err(e) => {
                 let d = PyDict::new(py);
                 let err = simulation_error(py, &e, source, None);
@@ -776,6 +824,88 @@ pub fn simulate_batch<'py>(
                 out.append(d)?;
             }
         }
+    }
+    Ok(out)
+}
+
+/// Threads a batch runs on (rayon's pool with the `parallel` feature).
+fn batch_threads() -> usize {
+    #[cfg(feature = "parallel")]
+    {
+        rayon::current_num_threads()
+    }
+    #[cfg(not(feature = "parallel"))]
+    {
+        1
+    }
+}
+
+/// Polls for Ctrl-C/SIGTERM every 10 ms while `work` runs on its own thread (and rayon's),
+/// setting `cancel` when one arrives; returns the work's result or the interrupt.
+fn run_interruptible<T: Send>(
+    py: Python<'_>,
+    cancel: &AtomicBool,
+    work: impl FnOnce() -> T + Send,
+) -> PyResult<T> {
+    let mut interrupt: Option<PyErr> = None;
+    let joined = std::thread::scope(|scope| {
+        let worker = scope.spawn(work);
+        while !worker.is_finished() {
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(10)));
+            if interrupt.is_none() {
+                if let Err(e) = py.check_signals() {
+                    interrupt = Some(e);
+                    cancel.store(true, Ordering::Relaxed);
+                }
+            }
+        }
+        worker.join()
+    });
+    if let Some(e) = interrupt {
+        return Err(e);
+    }
+    let out = joined.map_err(|_| {
+        pyo3::exceptions::PyRuntimeError::new_err("a batch simulation thread panicked")
+    })?;
+    py.check_signals()?;
+    Ok(out)
+}
+
+/// A batch that keeps each run's metrics only (`records=False`): `{"metrics", "period",
+/// "integrator", "dt"}` per run, or `{"error", "kind"}`.
+fn measured_batch<'py>(
+    py: Python<'py>,
+    jobs: &[(CiliumParams, Source, State)],
+    cfg: &SimulationConfig,
+    period: Option<f64>,
+) -> PyResult<Bound<'py, PyList>> {
+    let cancel = AtomicBool::new(false);
+    let measure = |source: &Source, tr: &Trajectory| {
+        let (p, area) = source.cycle();
+        let period = period
+            .or(p)
+            .unwrap_or_else(|| tr.samples.last().map_or(0.0, |s| s.t));
+        (period, tr.metrics(period, area, tolerance(area)))
+    };
+    let results = run_interruptible(py, &cancel, || {
+        simulate_batch_measured(jobs, cfg, &cancel, measure)
+    })?;
+    let out = PyList::empty(py);
+    for ((_, source, _), r) in jobs.iter().zip(results) {
+        let d = PyDict::new(py);
+        match r {
+            Ok((period, m)) => {
+                d.set_item("metrics", metrics_to_dict(py, &m)?)?;
+                d.set_item("period", period)?;
+                set_method(&d, cfg)?;
+            }
+            Err(e) => {
+                let err = simulation_error(py, &e, source, None);
+                d.set_item("error", e.to_string())?;
+                d.set_item("kind", err.value(py).getattr("kind")?)?;
+            }
+        }
+        out.append(d)?;
     }
     Ok(out)
 }

@@ -30,11 +30,13 @@ def test_model_plant_loop_equals_the_built_in_simulator(params, start):
     built_in = cilia.simulate(
         params,
         duration=0.5,
+        dt=5e-5,  # the model plant's own RK4 step
         controller=cilia.Controller(params, path, "robust", tip_learning=0.0),
         control_period=1e-3,
         record_period=1e-3,
         x0=start,
     )
+    assert built_in.integrator == "rk4"
     np.testing.assert_allclose(ext.q, built_in.q, rtol=1e-9)
     np.testing.assert_allclose(ext.command, built_in.command, rtol=1e-9)
     np.testing.assert_allclose(ext.tip, built_in.tip, rtol=1e-9)

@@ -36,10 +36,11 @@ def test_a_record_that_would_not_fit_is_refused_before_it_starts(params, loop):
     with pytest.raises(ValueError, match=r"record_period >= .*stream_to") as e:
         cilia.simulate(params, duration=50000.0, pressure=cilia.Trapezoid())
     assert "GB" in str(e.value)
-    # An hour of closed loop recorded at 1 kHz (17 GB before): refused with the period that fits.
+    # An hour of closed loop recorded every 50-µs RK4 step (17 GB before): refused with the
+    # period that fits.
     ctl = cilia.Controller(params, loop, "robust")
     with pytest.raises(ValueError, match="memory budget") as e:
-        cilia.simulate(params, duration=3600.0, controller=ctl, control_period=1e-3)
+        cilia.simulate(params, duration=3600.0, dt=5e-5, controller=ctl, control_period=1e-3)
     fits = float(str(e.value).split("record_period >= ")[1].split(" s")[0])
     assert 1e-4 < fits < 1e-2
     # The budget is configurable: 1 MB refuses a 10 s run recorded every step ...

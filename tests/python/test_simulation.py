@@ -171,11 +171,13 @@ def test_external_plant_equals_the_built_in_plant(params, design_start):
     built_in = cilia.simulate(
         params,
         duration=0.1,
+        dt=plant.dt,  # RK4 at the Python plant's step
         controller=cilia.Controller(params, path, "robust"),
         control_period=1e-3,
         record_period=1e-3,
         x0=x0,
     )
+    assert built_in.integrator == "rk4"
     assert plant.calls == 100
     np.testing.assert_allclose(ext.q, built_in.q, rtol=1e-10)
     np.testing.assert_allclose(ext.command, built_in.command, rtol=1e-9)
