@@ -172,7 +172,7 @@ fn batch_runs_equal_single_runs() {
             b.as_ref().unwrap().metrics(0.5, None, 0.0)
         );
     }
-    let mut broken = jobs[0].clone();
+    let mut broken = jobs[0];
     broken.0.stiffness[0] = -1.0;
     let failed = simulate_batch_measured(&[broken], &cfg, &cancel, measure);
     let e = failed[0].as_ref().unwrap_err();
