@@ -378,9 +378,9 @@ def _guard(callback):
 def _register_stage_commands() -> None:
     """The pipeline's other stages (video, identification) as commands of this tool, and every
     command guarded by :func:`_guard`."""
-    from cilia import cli_identify, cli_video
+    from cilia import cli_identify, cli_sweep, cli_video
 
-    for sub in (cli_video.app, cli_identify.app):
+    for sub in (cli_video.app, cli_identify.app, cli_sweep.app):
         for command in sub.registered_commands:
             app.registered_commands.append(command)
     for command in app.registered_commands:

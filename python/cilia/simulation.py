@@ -1106,7 +1106,8 @@ def simulate_batch(
 
     Give either one ``Controller`` per plant or one ``pressure`` trapezoid for all. Returns a
     dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
-    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``), ``ok``
+    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``), ``error_kinds``
+    (each failed run's ``SimulationError.kind``, else ``None``), ``ok``
     (a bool array), and ``integrator`` and ``dt`` (how the plants were integrated; ``integrator``
     and ``dt`` as in :func:`simulate`, where ``'auto'`` takes ROS2 at ``control_period``). With
     ``on_error='nan'`` failed runs are NaN-filled instead of raising. All records together must
@@ -1170,6 +1171,7 @@ def simulate_batch(
     good = next((r for r in raw if "error" not in r), None)
     out: dict[str, Any] = {
         "errors": errors,
+        "error_kinds": [r.get("kind") for r in raw],
         "ok": np.array([e is None for e in errors]),
         "integrator": integrator,
         "dt": dt,

@@ -1,0 +1,162 @@
+"""One unit of a sweep's work: a chunk of plants under one law, frequency and loop size, run
+through the Rust batch simulator (GIL released, metrics only) and turned into result rows.
+
+A chunk is what the Dask scheduler sees; :func:`run_chunk` is a pure function of the spec and
+the chunk's key, so a chunk recomputed after a lost worker gives the same rows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cilia.simulation import Controller, TipLoop, Trapezoid, simulate_batch
+from cilia.sweep.spec import PARAMETERS, SweepSpec
+
+
+@dataclass(frozen=True, order=True)
+class ChunkKey:
+    """Which runs a chunk holds: plants ``[start, stop)`` at ``spreads[spread]`` under
+    ``laws[law]``, ``frequencies[frequency]`` and ``loop_sizes[loop_size]`` (indices)."""
+
+    spread: int
+    law: int
+    frequency: int
+    loop_size: int
+    start: int
+    stop: int
+
+    @property
+    def name(self) -> str:
+        """The chunk's file stem (unique within a sweep)."""
+        return (
+            f"s{self.spread:03d}-l{self.law}-f{self.frequency:03d}-a{self.loop_size:03d}-"
+            f"p{self.start:09d}-{self.stop:09d}"
+        )
+
+
+def chunk_keys(spec: SweepSpec) -> list[ChunkKey]:
+    """Every chunk of the sweep, in a fixed order."""
+    keys = []
+    for s in range(len(spec.spreads)):
+        for law in range(len(spec.laws)):
+            for f in range(len(spec.frequencies)):
+                for a in range(len(spec.loop_sizes)):
+                    for start in range(0, spec.plants, spec.chunk):
+                        keys.append(
+                            ChunkKey(s, law, f, a, start, min(start + spec.chunk, spec.plants))
+                        )
+    return keys
+
+
+COLUMNS = (
+    "spread",
+    "plant",
+    "law",
+    "frequency",
+    "loop_size",
+    *(f"{p}_{i}" for p in PARAMETERS for i in (1, 2)),
+    "ok",
+    "error_kind",
+    "error",
+    "swept_area",
+    "design_area",
+    "area_fraction",
+    "tracking_rms",
+    "tracking_max",
+    "saturation",
+    "meets_spec",
+    "integrator",
+)
+"""One row per (plant, law, frequency, loop size). ``area_fraction`` is the swept area over
+the design loop's (loop size 1) area in its sense of travel; ``tracking_*`` are relative to the
+desired loop's size (NaN open loop); ``saturation`` is the larger valve's saturated fraction;
+factors of parameters the sweep does not spread are 1."""
+
+
+def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.ndarray]:
+    """The rows of chunk ``key`` as columns (:data:`COLUMNS`)."""
+    if not isinstance(spec, SweepSpec):
+        spec = SweepSpec.from_dict(spec)
+    law = spec.laws[key.law]
+    frequency = spec.frequencies[key.frequency]
+    size = spec.loop_sizes[key.loop_size]
+    plants = [spec.plant(key.spread, i) for i in range(key.start, key.stop)]
+    model = spec.base
+    design = TipLoop.design(model.length, frequency)
+    path = design.with_area_ratio(size) if size != 1.0 else design
+    period = 1.0 / frequency
+    common: dict[str, Any] = dict(
+        duration=spec.cycles * period,
+        record_period=spec.record_period,
+        period=period,
+        on_error="nan",
+        records=False,
+        max_saturation=math.inf,
+    )
+    if law == "open_loop":
+        # The paper's trapezoid on both valves, held every control period (ROS2 at that step).
+        out = simulate_batch(
+            plants,
+            pressure=Trapezoid(period=period),
+            dt=spec.control_period,
+            integrator="ros2",
+            **common,
+        )
+    else:
+        # Each run starts at rest at the loop's phase 0 of the model; the paper's law is run by
+        # RK4 (integrator 'auto' says why), the robust law by ROS2 at the control period.
+        start = [1.35 / model.length[0], 0.8 / model.length[1], 0.0, 0.0]
+        controllers = [
+            Controller(model, path, law, control_period=spec.control_period, check_reach=False)
+            for _ in plants
+        ]
+        out = simulate_batch(
+            plants,
+            controllers=controllers,
+            control_period=spec.control_period,
+            x0=start,
+            **common,
+        )
+    n = len(plants)
+    rows: dict[str, Any] = {
+        "spread": np.full(n, spec.spreads[key.spread]),
+        "plant": np.arange(key.start, key.stop, dtype=np.int64),
+        "law": np.array([law] * n, dtype=object),
+        "frequency": np.full(n, frequency),
+        "loop_size": np.full(n, size),
+    }
+    factors = [spec.factors(key.spread, i) for i in range(key.start, key.stop)]
+    for p in PARAMETERS:
+        for i in (1, 2):
+            rows[f"{p}_{i}"] = np.array([f.get(p, (1.0, 1.0))[i - 1] for f in factors])
+    scale = 2.0 * math.sqrt(abs(path.area) / math.pi)
+    nan = np.full(n, np.nan)
+    swept, rms, peak, sat = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    for j, m in enumerate(out["metrics"]):
+        if m is None:
+            continue
+        swept[j] = m.swept_area
+        sat[j] = max(m.saturation_fraction)
+        if m.tracking_rms is not None:
+            rms[j] = m.tracking_rms / scale
+            peak[j] = m.tracking_max / scale
+    ok = np.asarray(out["ok"], dtype=bool)
+    fraction = swept / design.area
+    rows.update(
+        ok=ok,
+        error_kind=np.array([k or "" for k in out["error_kinds"]], dtype=object),
+        error=np.array(["" if e is None else str(e) for e in out["errors"]], dtype=object),
+        swept_area=swept,
+        design_area=np.full(n, design.area),
+        area_fraction=fraction,
+        tracking_rms=rms,
+        tracking_max=peak,
+        saturation=sat,
+        meets_spec=ok & (np.nan_to_num(fraction, nan=-np.inf) >= spec.spec_area),
+        integrator=np.array([out["integrator"]] * n, dtype=object),
+    )
+    return rows

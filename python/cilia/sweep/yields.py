@@ -1,0 +1,127 @@
+"""The yield study: what fraction of the cilia made meet the spec, with how much confidence,
+and which parameter's spread costs the most of it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cilia.sweep.spec import PARAMETERS
+
+Z95 = 1.959963984540054
+"""The two-sided 95% normal quantile."""
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson's score interval for a binomial proportion (95% by default): unlike the normal
+    approximation it stays inside [0, 1] and is sensible at 0 and ``trials`` successes."""
+    if trials <= 0:
+        return (math.nan, math.nan)
+    p = successes / trials
+    z2 = z * z
+    centre = (p + z2 / (2 * trials)) / (1 + z2 / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z2 / (4 * trials * trials)) / (1 + z2 / trials)
+    # At 0 and n successes the bounds are exactly 0 and 1 (rounding would miss them).
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return (lo, hi)
+
+
+@dataclass(frozen=True)
+class YieldPoint:
+    """The yield of one law at one spread, frequency and loop size."""
+
+    law: str
+    frequency: float
+    loop_size: float
+    spread: float
+    plants: int
+    meeting: int
+    failed: int
+    median_area_fraction: float
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of the plants that meet the spec."""
+        return self.meeting / self.plants if self.plants else math.nan
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        """95% Wilson interval of :attr:`fraction`."""
+        return wilson_interval(self.meeting, self.plants)
+
+
+def yield_curves(rows: dict[str, Any]) -> list[YieldPoint]:
+    """One :class:`YieldPoint` per (law, frequency, loop size, spread) in ``rows``
+    (the columns of :func:`cilia.sweep.load_results`)."""
+    law = np.asarray(rows["law"]).astype(str)
+    keys = sorted(
+        set(zip(law, rows["frequency"], rows["loop_size"], rows["spread"], strict=True)),
+        key=lambda k: (k[0], k[1], k[2], k[3]),
+    )
+    out = []
+    for lw, f, a, s in keys:
+        sel = (law == lw) & (rows["frequency"] == f) & (rows["loop_size"] == a)
+        sel &= rows["spread"] == s
+        fraction = np.asarray(rows["area_fraction"])[sel]
+        out.append(
+            YieldPoint(
+                law=str(lw),
+                frequency=float(f),
+                loop_size=float(a),
+                spread=float(s),
+                plants=int(sel.sum()),
+                meeting=int(np.asarray(rows["meets_spec"])[sel].sum()),
+                failed=int((~np.asarray(rows["ok"], dtype=bool))[sel].sum()),
+                median_area_fraction=float(np.nanmedian(fraction))
+                if np.isfinite(fraction).any()
+                else math.nan,
+            )
+        )
+    return out
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """How much yield one parameter's spread costs one law: the yield of the plants whose
+    factors of that parameter are closest to 1 (the half with the smaller largest
+    ``|log factor|`` of the two segments) minus that of the other half, at one spread."""
+
+    law: str
+    parameter: str
+    spread: float
+    yield_close: float
+    yield_far: float
+
+    @property
+    def cost(self) -> float:
+        """Yield lost to this parameter's deviation (fraction of plants)."""
+        return self.yield_close - self.yield_far
+
+
+def sensitivities(rows: dict[str, Any], spread: float | None = None) -> list[Sensitivity]:
+    """Per law and spread parameter, at ``spread`` (default: the largest in ``rows``); ordered
+    by law, then by cost, largest first. Parameters the sweep did not spread are left out."""
+    spreads = np.asarray(rows["spread"])
+    s = float(spreads.max()) if spread is None else float(spread)
+    law = np.asarray(rows["law"]).astype(str)
+    meets = np.asarray(rows["meets_spec"], dtype=bool)
+    out = []
+    for lw in sorted(set(law)):
+        sel = (law == lw) & (spreads == s)
+        group = []
+        for p in PARAMETERS:
+            f = np.stack([np.asarray(rows[f"{p}_1"])[sel], np.asarray(rows[f"{p}_2"])[sel]])
+            if np.all(f == 1.0):
+                continue
+            deviation = np.abs(np.log(f)).max(axis=0)
+            close = deviation <= np.median(deviation)
+            m = meets[sel]
+            if close.all() or not close.any():
+                continue
+            group.append(Sensitivity(lw, p, s, float(m[close].mean()), float(m[~close].mean())))
+        out.extend(sorted(group, key=lambda x: -x.cost))
+    return out
