@@ -1,10 +1,12 @@
 """Population sweeps on Dask: the spec (deterministic plants, clear errors before any work), a
 2-worker local cluster equal to a serial run of the same plants, resume after an interrupted run
-and after a lost worker, and the yield statistics against their definitions."""
+and after a lost worker, and the yield statistics against their definitions. Needs the sweep
+extra (Dask distributed, PyArrow)."""
 
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 
@@ -14,11 +16,13 @@ import pytest
 import cilia
 from cilia._io import OutputError
 
-sweep_mod = pytest.importorskip("cilia.sweep")
-distributed = pytest.importorskip("distributed")
-pytest.importorskip("pyarrow")
+# Set CILIA_REQUIRE_EXTRAS=1 (CI does) to turn a missing Dask or PyArrow into a failure.
+if os.environ.get("CILIA_REQUIRE_EXTRAS") != "1":
+    pytest.importorskip("distributed")
+    pytest.importorskip("pyarrow")
+import distributed
 
-from cilia.sweep import (  # noqa: E402
+from cilia.sweep import (
     COLUMNS,
     Spread,
     SweepSpec,
