@@ -67,6 +67,10 @@ class StudySettings:
     seed: int = 0
     name: str = "full"
     rod: Any = "default"
+    yield_plants: int = 200
+    yield_spreads: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3)
+    yield_cycles: float = 4.0
+    yield_workers: int | None = None
 
     @classmethod
     def quick(cls) -> StudySettings:
@@ -81,6 +85,24 @@ class StudySettings:
             valve_time_constants=(0.02,),
             name="quick",
             rod="quick",
+            yield_plants=12,
+            yield_cycles=2.0,
+        )
+
+    def yield_spec(self, base: CiliumParams):
+        """The manufacturing-yield sweep of the report (``None`` without ``yield_plants``)."""
+        from cilia.sweep import SweepSpec
+
+        if self.yield_plants <= 0:
+            return None
+        return SweepSpec(
+            base=base,
+            spreads=self.yield_spreads,
+            plants=self.yield_plants,
+            chunk=max(1, -(-self.yield_plants // 2)),
+            cycles=self.yield_cycles,
+            seed=self.seed,
+            name=f"{base.name or 'the cilium'}, {self.name} study",
         )
 
     def rod_settings(self):
@@ -291,6 +313,7 @@ def reproduce(
         "matched plant (paper's setting)",
         "robustness study",
         *(["the Cosserat-rod cilium"] if settings.rod_settings() is not None else []),
+        *(["manufacturing yield (Dask)"] if settings.yield_plants > 0 else []),
         "write the report",
     ]
     stages = _Stages(progress, names)
@@ -350,8 +373,15 @@ def reproduce(
             rod = None
             if rod_settings is not None:
                 rod = stages.run("the Cosserat-rod cilium", lambda: _rod(rod_settings))
+            population = None
+            if settings.yield_plants > 0:
+                population = stages.run(
+                    "manufacturing yield (Dask)",
+                    lambda: _yield(settings, design, folder / "yield"),
+                )
             context = dict(
                 rod=rod,
+                population=population,
                 settings=settings,
                 prior=prior,
                 truth=truth,
@@ -376,6 +406,21 @@ def reproduce(
     finally:
         stages.close()
     return index
+
+
+def _yield(settings: StudySettings, base: CiliumParams, folder: Path):
+    """The yield sweep's ``(spec, rows, run)``, or the reason it could not run (the sweep
+    extra missing)."""
+    try:
+        import distributed  # noqa: F401
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return "Dask or PyArrow is not installed: pip install 'cilia[sweep]' adds this section"
+    from cilia.sweep import load_results, sweep
+
+    spec = settings.yield_spec(base)
+    run = sweep(spec, folder, workers=settings.yield_workers, summary=False)
+    return spec, load_results(folder), run
 
 
 def _rod(settings):
@@ -602,6 +647,7 @@ def _write(rep: Report, output, summary: dict[str, Any], stages: _Stages, **c) -
     summary["robustness"] = robust.summary_rows()
 
     _write_rod(rep, summary, c.get("rod"))
+    _write_yield(rep, summary, c.get("population"))
 
     rep.heading("Run")
     rep.table(
@@ -716,6 +762,41 @@ def _open_loop_error(open_case: ex.Case, reference: ex.Case) -> float:
 def results_json(index: Path) -> dict[str, Any]:
     """The numbers of a written report."""
     return json.loads((index.parent / "results.json").read_text("utf-8"))
+
+
+def _write_yield(rep: Report, summary: dict[str, Any], population: Any) -> None:
+    """Section 7: the manufacturing-yield sweep (:mod:`cilia.sweep`)."""
+    from cilia.sweep.summary import add_sweep_section
+    from cilia.sweep.yields import yield_curves
+
+    if population is None:
+        return
+    rep.heading("7. Manufacturing yield: a population of cilia (Dask)")
+    if isinstance(population, str):
+        rep.note(population, "warning")
+        return
+    spec, rows, run = population
+    rep.paragraph(
+        f"What fraction of the cilia a mould makes meet the spec (swept area at least "
+        f"{100 * spec.spec_area:.0f}% of the design loop's, in its sense) with each law, as "
+        f"the spread of {', '.join(spec.parameters)} (independent per segment, normal; damping "
+        f"log-normal) grows. {spec.plants} plants per spread, the same draws at every spread, "
+        f"{spec.cycles:g} cycles at {spec.frequencies[0]:g} cycle/s from rest at the loop's "
+        "start; the paper's law sampled at the 1-kHz control period as a valve controller runs "
+        f"it. Run by cilia.sweep on a local Dask cluster: {run.chunks} chunks in "
+        f"{run.seconds:.1f} s; a full-size sweep is one command (cilia sweep SPEC.toml)."
+    )
+    add_sweep_section(rep, rows, spec, prefix="population_")
+    summary["yield"] = [
+        {
+            "law": p.law,
+            "spread": p.spread,
+            "yield": p.fraction,
+            "ci95": list(p.interval),
+            "plants": p.plants,
+        }
+        for p in yield_curves(rows)
+    ]
 
 
 def _write_rod(rep: Report, summary: dict[str, Any], rod: Any) -> None:

@@ -86,6 +86,23 @@ def test_rod_section_compares_each_law_on_each_plant(report):
     assert rod_model.damping_model == "full_drag"
 
 
+def test_yield_section_has_every_law_at_every_spread(report):
+    # The quick study's sweep: 12 plants per spread of the default cilium, on a local cluster.
+    points = json.loads((report / "results.json").read_text())["yield"]
+    by = {(p["law"], p["spread"]): p for p in points}
+    laws, spreads = ("open_loop", "paper", "robust"), (0.05, 0.1, 0.2, 0.3)
+    assert set(by) == {(law, s) for law in laws for s in spreads}
+    for p in points:
+        assert p["plants"] == 12
+        assert p["ci95"][0] <= p["yield"] <= p["ci95"][1]
+    # The robust law holds the ±5% population; the paper's law sampled at 1 kHz holds none.
+    assert by[("robust", 0.05)]["yield"] == 1.0
+    assert all(by[("paper", s)]["yield"] == 0.0 for s in spreads)
+    assert by[("robust", 0.3)]["yield"] <= by[("robust", 0.05)]["yield"]
+    assert (report / "figures" / "population_yield.png").stat().st_size > 5_000
+    assert (report / "tables" / "population_yield.csv").exists()
+
+
 class _Links(HTMLParser):
     def __init__(self) -> None:
         super().__init__()

@@ -110,13 +110,13 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
         # Each run starts at rest at the loop's phase 0 of the model; the paper's law is run by
         # RK4 (integrator 'auto' says why), the robust law by ROS2 at the control period.
         start = [1.35 / model.length[0], 0.8 / model.length[1], 0.0, 0.0]
-        controllers = [
-            Controller(model, path, law, control_period=spec.control_period, check_reach=False)
-            for _ in plants
-        ]
+        # One controller for the chunk: its settings are shared, each run gets its own memory.
+        controller = Controller(
+            model, path, law, control_period=spec.control_period, check_reach=False
+        )
         out = simulate_batch(
             plants,
-            controllers=controllers,
+            controllers=[controller] * len(plants),
             control_period=spec.control_period,
             x0=start,
             **common,
