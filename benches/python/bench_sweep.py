@@ -30,7 +30,7 @@ import tempfile
 
 
 def _spec(plants: int, chunk: int, cycles: float = 10.0):
-    from cilia.sweep import SweepSpec
+    from cilia.population import SweepSpec
 
     return SweepSpec(
         spreads=(0.1,),
@@ -45,7 +45,7 @@ def _spec(plants: int, chunk: int, cycles: float = 10.0):
 
 def _warm_up() -> None:
     """One tiny chunk: the imports and first-call costs a long sweep pays once per worker."""
-    from cilia.sweep import chunk_keys, run_chunk
+    from cilia.population import chunk_keys, run_chunk
 
     tiny = _spec(2, 2, 0.1)
     run_chunk(tiny, chunk_keys(tiny)[0])
@@ -54,7 +54,7 @@ def _warm_up() -> None:
 def bare(plants: int, chunk: int, cycles: float) -> dict:
     import time
 
-    from cilia.sweep import chunk_keys, run_chunk
+    from cilia.population import chunk_keys, run_chunk
 
     spec = _spec(plants, chunk, cycles)
     keys = chunk_keys(spec)
@@ -70,7 +70,7 @@ def distributed_run(plants: int, chunk: int, cycles: float, workers: int) -> dic
 
     import distributed
 
-    from cilia.sweep import sweep
+    from cilia.population import sweep
 
     spec = _spec(plants, chunk, cycles)
     with (
@@ -119,8 +119,8 @@ def main() -> None:
     for label, fn, threads, extra in (
         ("bare run_chunk", "bare", 1, ()),
         ("bare run_chunk", "bare", 2, ()),
-        ("cilia.sweep, local cluster", "distributed_run", 1, (1,)),
-        ("cilia.sweep, local cluster", "distributed_run", 1, (2,)),
+        ("cilia.sweep on a local cluster", "distributed_run", 1, (1,)),
+        ("cilia.sweep on a local cluster", "distributed_run", 1, (2,)),
     ):
         r = child(fn, threads, n, c, cy, *extra)
         width = extra[0] if extra else threads

@@ -34,8 +34,8 @@ def sweep(
     ),
 ) -> None:
     """A manufacturing-yield sweep on Dask: yield curves and sensitivities in summary.html."""
-    from cilia.sweep import SweepSpec
-    from cilia.sweep import sweep as run
+    from cilia.population import SweepSpec
+    from cilia.population import sweep as run
 
     if not spec.is_file():
         raise typer.BadParameter(f"{str(spec)!r} is not a file", param_hint="SPEC")

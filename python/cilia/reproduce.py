@@ -91,7 +91,7 @@ class StudySettings:
 
     def yield_spec(self, base: CiliumParams):
         """The manufacturing-yield sweep of the report (``None`` without ``yield_plants``)."""
-        from cilia.sweep import SweepSpec
+        from cilia.population import SweepSpec
 
         if self.yield_plants <= 0:
             return None
@@ -416,7 +416,7 @@ def _yield(settings: StudySettings, base: CiliumParams, folder: Path):
         import pyarrow  # noqa: F401
     except ImportError:
         return "Dask or PyArrow is not installed: pip install 'cilia[sweep]' adds this section"
-    from cilia.sweep import load_results, sweep
+    from cilia.population import load_results, sweep
 
     spec = settings.yield_spec(base)
     run = sweep(spec, folder, workers=settings.yield_workers, summary=False)
@@ -765,9 +765,9 @@ def results_json(index: Path) -> dict[str, Any]:
 
 
 def _write_yield(rep: Report, summary: dict[str, Any], population: Any) -> None:
-    """Section 7: the manufacturing-yield sweep (:mod:`cilia.sweep`)."""
-    from cilia.sweep.summary import add_sweep_section
-    from cilia.sweep.yields import yield_curves
+    """Section 7: the manufacturing-yield sweep (:mod:`cilia.population`)."""
+    from cilia.population.summary import add_sweep_section
+    from cilia.population.yields import yield_curves
 
     if population is None:
         return

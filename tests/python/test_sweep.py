@@ -22,7 +22,7 @@ if os.environ.get("CILIA_REQUIRE_EXTRAS") != "1":
     pytest.importorskip("pyarrow")
 import distributed
 
-from cilia.sweep import (
+from cilia.population import (
     COLUMNS,
     Spread,
     SweepSpec,
@@ -116,6 +116,25 @@ def test_distributions_have_the_stated_spread_and_correlation():
         if dist == "uniform":
             assert np.abs(f - 1).max() <= 0.1 * math.sqrt(3) + 1e-12
         assert np.corrcoef(f[:, 0], f[:, 1])[0, 1] == pytest.approx(0.6, abs=0.06), dist
+
+
+def test_a_length_spread_rebuilds_the_plant_from_the_geometry():
+    spec = tiny(parameters={"length": Spread(), "stiffness": Spread()})
+    base = spec.base
+    for i in range(4):
+        f = spec.factors(1, i)
+        p = spec.plant(1, i)
+        np.testing.assert_allclose(p.length, np.multiply(base.length, f["length"]), rtol=1e-15)
+        # k = E I L at the same cross-section, times the stiffness factor drawn on top.
+        np.testing.assert_allclose(
+            p.stiffness,
+            np.multiply(base.stiffness, np.multiply(f["length"], f["stiffness"])),
+            rtol=1e-12,
+        )
+        # The mass of a uniform cylinder goes with its length.
+        np.testing.assert_allclose(p.mass, np.multiply(base.mass, f["length"]), rtol=1e-12)
+    with pytest.raises(ValueError, match="base must be the default cilium"):
+        tiny(parameters={"length": Spread()}, base=base.scaled(stiffness=1.1))
 
 
 @pytest.mark.parametrize(

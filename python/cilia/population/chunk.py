@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from cilia.population.spec import PARAMETERS, SweepSpec
 from cilia.simulation import Controller, TipLoop, Trapezoid, simulate_batch
-from cilia.sweep.spec import PARAMETERS, SweepSpec
 
 
 @dataclass(frozen=True, order=True)

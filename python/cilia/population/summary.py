@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from cilia._io import atomic_open
-from cilia.sweep.run import SPEC_FILE, load_results
-from cilia.sweep.spec import SweepSpec
-from cilia.sweep.yields import sensitivities, yield_curves
+from cilia.population.run import SPEC_FILE, load_results
+from cilia.population.spec import SweepSpec
+from cilia.population.yields import sensitivities, yield_curves
 
 LAW_LABELS = {
     "open_loop": "open loop (trapezoid)",

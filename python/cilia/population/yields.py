@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from cilia.sweep.spec import PARAMETERS
+from cilia.population.spec import PARAMETERS
 
 Z95 = 1.959963984540054
 """The two-sided 95% normal quantile."""
@@ -56,7 +56,7 @@ class YieldPoint:
 
 def yield_curves(rows: dict[str, Any]) -> list[YieldPoint]:
     """One :class:`YieldPoint` per (law, frequency, loop size, spread) in ``rows``
-    (the columns of :func:`cilia.sweep.load_results`)."""
+    (the columns of :func:`cilia.population.load_results`)."""
     law = np.asarray(rows["law"]).astype(str)
     keys = sorted(
         set(zip(law, rows["frequency"], rows["loop_size"], rows["spread"], strict=True)),

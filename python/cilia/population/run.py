@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from cilia._io import OutputError, atomic_open
-from cilia.sweep.chunk import COLUMNS, ChunkKey, chunk_keys, run_chunk
-from cilia.sweep.spec import SweepSpec
+from cilia.population.chunk import COLUMNS, ChunkKey, chunk_keys, run_chunk
+from cilia.population.spec import SweepSpec
 
 SPEC_FILE = "spec.json"
 CHUNKS = "chunks"
@@ -182,7 +182,7 @@ def sweep(
         Write ``summary.html`` once every chunk is in.
     """
     if not isinstance(spec, SweepSpec):
-        raise ValueError("spec must be a cilia.sweep.SweepSpec (SweepSpec.load(path) reads TOML)")
+        raise ValueError("spec must be a cilia.SweepSpec (SweepSpec.load(path) reads TOML)")
     if max_chunks is not None and (isinstance(max_chunks, bool) or max_chunks < 1):
         raise ValueError(f"max_chunks must be >= 1, got {max_chunks!r}")
     _need("distributed")
@@ -226,7 +226,7 @@ def sweep(
     remaining = len(missing) - computed
     page = None
     if remaining == 0 and summary:
-        from cilia.sweep.summary import write_summary
+        from cilia.population.summary import write_summary
 
         page = write_summary(output)
     return SweepRun(

@@ -32,8 +32,11 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-PARAMETERS = ("stiffness", "area", "damping", "mass")
-"""Parameters a sweep can spread (per segment)."""
+PARAMETERS = ("stiffness", "area", "damping", "mass", "length")
+"""Parameters a sweep can spread (per segment). ``length`` rebuilds the cilium from the default
+cilium's geometry at the drawn lengths (masses, inertias, stiffness, area factors and drag all
+follow, :meth:`CiliumParams.default` with ``length``), so it needs the default cilium as the
+base; the other factors then scale that cilium."""
 
 DISTRIBUTIONS = ("normal", "uniform", "lognormal")
 LAWS = ("open_loop", "paper", "robust")
@@ -137,7 +140,7 @@ class SweepSpec:
             raise ValueError(f"parameters: give at least one of {', '.join(PARAMETERS)}")
         for name, s in params.items():
             if not isinstance(s, Spread):
-                raise ValueError(f"parameters.{name} must be a cilia.sweep.Spread")
+                raise ValueError(f"parameters.{name} must be a cilia.Spread")
             if s.distribution not in DISTRIBUTIONS:
                 raise ValueError(
                     f"parameters.{name}.distribution must be one of {', '.join(DISTRIBUTIONS)}, "
@@ -151,6 +154,11 @@ class SweepSpec:
                 raise ValueError(
                     f"parameters.{name}.correlation must be in [-1, 1], got {s.correlation}"
                 )
+        if "length" in params and self.base != CiliumParams.default():
+            raise ValueError(
+                "parameters.length: a length spread rebuilds each plant from the default "
+                "cilium's geometry, so base must be the default cilium (leave base out)"
+            )
         object.__setattr__(self, "parameters", params)
         object.__setattr__(self, "spreads", _grid(self.spreads, "spreads", minimum=0.0))
         object.__setattr__(self, "frequencies", _grid(self.frequencies, "frequencies"))
@@ -201,7 +209,14 @@ class SweepSpec:
         """Plant ``plant`` at ``spreads[spread_index]``."""
         factors = self.factors(spread_index, plant)
         mass = factors.pop("mass", None)
-        p = self.base.scaled(**factors) if factors else self.base
+        length = factors.pop("length", None)
+        p = self.base
+        if length is not None:
+            p = CiliumParams.default(
+                length=(p.length[0] * length[0], p.length[1] * length[1]),
+                name=f"{self.name}: plant {plant}",
+            )
+        p = p.scaled(**factors) if factors else p
         if mass is not None:
             # Inertial mass: the body, the fluid it carries and the rotational inertia together.
             p = p.scaled(mass=mass, added_mass=mass, inertia=mass)
