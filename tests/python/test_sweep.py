@@ -150,6 +150,8 @@ def test_a_length_spread_rebuilds_the_plant_from_the_geometry():
         (dict(parameters={"area": Spread("cauchy")}), "distribution must be one of"),
         (dict(parameters={"area": Spread(correlation=2.0)}), "correlation must be in"),
         (dict(record_period=1.5e-3), "whole multiple of control_period"),
+        (dict(max_saturation=0.0), "max_saturation must be > 0"),
+        (dict(control_period=0.2, record_period=0.2), "control_period must be <= 0.1 s"),
     ],
 )
 def test_a_bad_spec_is_a_clear_error_before_any_work(settings, message):
@@ -261,29 +263,36 @@ def test_a_lost_worker_costs_no_chunk(cluster, serial, tmp_path):
 
 
 def test_a_failed_plant_is_a_row_with_its_error(cluster, tmp_path):
-    """Plants whose inertia is 20x smaller put the paper's law's RK4 step (5e-5 s) beyond the
-    plant's explicit-stability limit: those runs fail; their rows say so and the chunk stands."""
+    """With a saturation limit, the paper's law sampled at 1 kHz (whose valves sit at their
+    limits almost throughout, DESIGN.md §6) stops: every such run is a row with its error, the
+    robust law's runs beside them stand, and the chunks are complete."""
     _, client = cluster
-    spec = tiny(
-        laws=("paper",),
-        parameters={"mass": Spread("lognormal")},
-        spreads=(3.0,),
-        plants=6,
-        cycles=1.0,
-    )
+    spec = tiny(laws=("paper", "robust"), spreads=(0.05,), cycles=1.0, max_saturation=0.2)
     run = sweep(spec, tmp_path / "out", client=client)
     rows = load_results(tmp_path / "out")
     assert run.complete
-    assert len(rows["plant"]) == 6
-    failed = ~rows["ok"]
-    assert failed.any()
-    assert set(rows["error_kind"][failed]) <= {"step_too_large", "unstable", "diverged"}
-    assert all(rows["error"][failed])
-    assert not rows["meets_spec"][failed].any()
-    assert np.isnan(rows["area_fraction"][failed]).all()
-    # The failures are the light plants.
-    light = np.minimum(rows["mass_1"], rows["mass_2"]) < 0.25
-    assert set(np.flatnonzero(failed)) <= set(np.flatnonzero(light))
+    paper = rows["law"] == "paper"
+    assert len(rows["plant"]) == 12
+    assert not rows["ok"][paper].any()
+    assert set(rows["error_kind"][paper]) == {"saturated"}
+    assert all("saturat" in e for e in rows["error"][paper])
+    assert np.isnan(rows["area_fraction"][paper]).all()
+    assert not rows["meets_spec"][paper].any()
+    assert rows["ok"][~paper].all()
+    # The RK4 step of the paper's runs is each plant's own (not its chunk's stiffest).
+    assert set(rows["integrator"][paper]) == {"rk4"}
+
+
+def test_each_plant_gets_the_rk4_step_it_needs():
+    from cilia.population.chunk import rk4_steps
+
+    base = cilia.CiliumParams.default()
+    assert rk4_steps(base, 1e-3) == 20  # 5e-5 s on the default cilium
+    damped = base.scaled(damping=4.0)
+    n = rk4_steps(damped, 1e-3)
+    assert n > 20
+    limit = cilia.Cilium(damped).stable_step([0.0, 0.0])["recommended"]
+    assert 1e-3 / n <= limit
 
 
 # -- the yield study ----------------------------------------------------------------------

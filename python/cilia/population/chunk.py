@@ -95,7 +95,7 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
         period=period,
         on_error="nan",
         records=False,
-        max_saturation=math.inf,
+        max_saturation=spec.max_saturation,
     )
     if law == "open_loop":
         # The paper's trapezoid on both valves, held every control period (ROS2 at that step).
@@ -114,13 +114,16 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
         controller = Controller(
             model, path, law, control_period=spec.control_period, check_reach=False
         )
-        out = simulate_batch(
-            plants,
-            controllers=[controller] * len(plants),
-            control_period=spec.control_period,
-            x0=start,
-            **common,
-        )
+        if law == "paper":
+            out = _rk4_batches(plants, controller, spec.control_period, start, common)
+        else:
+            out = simulate_batch(
+                plants,
+                controllers=[controller] * len(plants),
+                control_period=spec.control_period,
+                x0=start,
+                **common,
+            )
     n = len(plants)
     rows: dict[str, Any] = {
         "spread": np.full(n, spec.spreads[key.spread]),
@@ -160,3 +163,47 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
         integrator=np.array([out["integrator"]] * n, dtype=object),
     )
     return rows
+
+
+def rk4_steps(plant: Any, control_period: float) -> int:
+    """RK4 steps per control period that plant ``plant`` needs: at most 5e-5 s, and at most the
+    recommended stable step at the straight pose and at the design loop's start (a stiffer or
+    more damped plant needs smaller steps). Per plant, so that a plant's run does not depend on
+    which plants share its chunk."""
+    from cilia.model import Cilium
+
+    c = Cilium(plant)
+    limit = 5e-5
+    for q in ((0.0, 0.0), (1.35 / plant.length[0], 0.8 / plant.length[1])):
+        limit = min(limit, float(c.stable_step(q)["recommended"]))
+    return math.ceil(control_period / limit - 1e-9)
+
+
+def _rk4_batches(
+    plants: list, controller: Controller, period: float, start: list, common: dict
+) -> dict[str, Any]:
+    """``simulate_batch`` with RK4, the plants grouped by the step each needs; results in the
+    plants' order."""
+    steps = [rk4_steps(p, period) for p in plants]
+    out: dict[str, Any] = {"metrics": [None] * len(plants), "errors": [None] * len(plants)}
+    out["error_kinds"] = [None] * len(plants)
+    ok = np.zeros(len(plants), dtype=bool)
+    for n in sorted(set(steps)):
+        index = [i for i, k in enumerate(steps) if k == n]
+        part = simulate_batch(
+            [plants[i] for i in index],
+            controllers=[controller] * len(index),
+            control_period=period,
+            x0=start,
+            dt=period / n,
+            integrator="rk4",
+            **common,
+        )
+        for j, i in enumerate(index):
+            out["metrics"][i] = part["metrics"][j]
+            out["errors"][i] = part["errors"][j]
+            out["error_kinds"][i] = part["error_kinds"][j]
+            ok[i] = part["ok"][j]
+    out["ok"] = ok
+    out["integrator"] = "rk4"
+    return out

@@ -101,6 +101,10 @@ class SweepSpec:
     spec_area : float
         The spec: a plant meets it when its swept area over the last cycle is at least this
         fraction of the design loop's area (same sense of travel).
+    max_saturation : float
+        A closed-loop run whose valve stays saturated longer than this (s) stops, and is a row
+        with the error ``saturated`` (as :func:`cilia.simulate` does by default with 1 s);
+        ``inf`` (default) runs every plant to the end and records its saturation.
     seed : int
         Root seed.
     chunk : int
@@ -122,6 +126,7 @@ class SweepSpec:
     control_period: float = 1e-3
     record_period: float = 2e-3
     spec_area: float = 0.9
+    max_saturation: float = math.inf
     seed: int = 0
     chunk: int = 1000
     name: str = "sweep"
@@ -183,6 +188,15 @@ class SweepSpec:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
             object.__setattr__(self, name, float(v))
+        ms = self.max_saturation
+        if isinstance(ms, bool) or not isinstance(ms, (int, float)) or not ms > 0:
+            raise ValueError(f"max_saturation must be > 0 (s; inf for no limit), got {ms!r}")
+        object.__setattr__(self, "max_saturation", float(ms))
+        if self.control_period > 0.1:
+            raise ValueError(
+                f"control_period must be <= 0.1 s (the reference integrates at most 0.128 s "
+                f"between updates), got {self.control_period}"
+            )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         ratio = self.record_period / self.control_period
