@@ -326,9 +326,16 @@ def test_yields_and_sensitivities_follow_their_definitions(serial):
     for law in ("open_loop", "robust"):
         assert by[(law, 0.3)].fraction <= by[(law, 0.05)].fraction
     sens = sensitivities(serial)
-    assert {s.parameter for s in sens} <= {"stiffness", "area", "damping"}
+    assert {(s.parameter, s.segment) for s in sens if s.law == "robust"} == {
+        (p, i) for p in ("stiffness", "area", "damping") for i in (1, 2)
+    }
+    at = serial["spread"] == 0.3
     for s in sens:
-        assert s.cost == pytest.approx(s.yield_close - s.yield_far)
+        sel = at & (serial["law"] == s.law)
+        f = serial[f"{s.parameter}_{s.segment}"][sel]
+        high = f > np.median(f)
+        m = serial["meets_spec"][sel]
+        assert s.effect == pytest.approx(m[high].mean() - m[~high].mean())
 
 
 # -- the command --------------------------------------------------------------------------

@@ -101,16 +101,17 @@ def add_sweep_section(report: Any, rows: dict[str, Any], spec: SweepSpec, prefix
                 {
                     "law": s.law,
                     "parameter": s.parameter,
+                    "segment": s.segment,
                     "spread": s.spread,
-                    "yield_closest_half": s.yield_close,
-                    "yield_farthest_half": s.yield_far,
-                    "yield_cost": s.cost,
+                    "yield_factor_below_median": s.yield_low,
+                    "yield_factor_above_median": s.yield_high,
+                    "effect": s.effect,
                 }
                 for s in sens
             ],
-            "Which parameter's spread costs the most yield (at the largest spread): the yield "
-            "of the half of the plants with that parameter closest to nominal minus the other "
-            "half's.",
+            "Which parameter's spread moves the yield most (at the largest spread): the yield of "
+            "the plants with that factor above its median minus those below (negative: a larger "
+            "value costs yield).",
         )
     kinds = Counter(str(k) for k in np.asarray(rows["error_kind"]) if k)
     if kinds:

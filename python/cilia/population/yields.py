@@ -86,25 +86,28 @@ def yield_curves(rows: dict[str, Any]) -> list[YieldPoint]:
 
 @dataclass(frozen=True)
 class Sensitivity:
-    """How much yield one parameter's spread costs one law: the yield of the plants whose
-    factors of that parameter are closest to 1 (the half with the smaller largest
-    ``|log factor|`` of the two segments) minus that of the other half, at one spread."""
+    """How one parameter of one segment moves one law's yield at one spread: the yield of the
+    plants whose factor is above the median minus that of those below. Signed, since most
+    effects have a direction (a stiffer plant needs more pressure than the valves give, a
+    softer one less): a distance-from-nominal split would let them cancel."""
 
     law: str
     parameter: str
+    segment: int
     spread: float
-    yield_close: float
-    yield_far: float
+    yield_low: float
+    yield_high: float
 
     @property
-    def cost(self) -> float:
-        """Yield lost to this parameter's deviation (fraction of plants)."""
-        return self.yield_close - self.yield_far
+    def effect(self) -> float:
+        """Yield of the upper half minus the lower half (fraction of plants)."""
+        return self.yield_high - self.yield_low
 
 
 def sensitivities(rows: dict[str, Any], spread: float | None = None) -> list[Sensitivity]:
-    """Per law and spread parameter, at ``spread`` (default: the largest in ``rows``); ordered
-    by law, then by cost, largest first. Parameters the sweep did not spread are left out."""
+    """Per law, spread parameter and segment, at ``spread`` (default: the largest in
+    ``rows``); ordered by law, then by ``|effect|``, largest first. Parameters the sweep did
+    not spread are left out."""
     spreads = np.asarray(rows["spread"])
     s = float(spreads.max()) if spread is None else float(spread)
     law = np.asarray(rows["law"]).astype(str)
@@ -112,16 +115,18 @@ def sensitivities(rows: dict[str, Any], spread: float | None = None) -> list[Sen
     out = []
     for lw in sorted(set(law)):
         sel = (law == lw) & (spreads == s)
+        m = meets[sel]
         group = []
         for p in PARAMETERS:
-            f = np.stack([np.asarray(rows[f"{p}_1"])[sel], np.asarray(rows[f"{p}_2"])[sel]])
-            if np.all(f == 1.0):
-                continue
-            deviation = np.abs(np.log(f)).max(axis=0)
-            close = deviation <= np.median(deviation)
-            m = meets[sel]
-            if close.all() or not close.any():
-                continue
-            group.append(Sensitivity(lw, p, s, float(m[close].mean()), float(m[~close].mean())))
-        out.extend(sorted(group, key=lambda x: -x.cost))
+            for i in (1, 2):
+                f = np.asarray(rows[f"{p}_{i}"])[sel]
+                if np.all(f == f[0]):
+                    continue
+                high = f > np.median(f)
+                if high.all() or not high.any():
+                    continue
+                group.append(
+                    Sensitivity(lw, p, i, s, float(m[~high].mean()), float(m[high].mean()))
+                )
+        out.extend(sorted(group, key=lambda x: -abs(x.effect)))
     return out
