@@ -236,6 +236,28 @@ def test_an_interrupted_sweep_resumes_where_it_stopped(cluster, serial, tmp_path
         sweep(tiny(seed=9), out, client=client)
 
 
+def test_a_sweep_stopped_by_ctrl_c_keeps_its_chunks_and_resumes(cluster, serial, tmp_path):
+    """KeyboardInterrupt where Ctrl-C lands (between completed chunks): the call raises, what
+    completed is on disk, nothing is left running, and a rerun computes only the rest."""
+    _, client = cluster
+    out = tmp_path / "out"
+    seen = []
+
+    def interrupt_after_two(done, total):
+        seen.append(done)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep(tiny(), out, client=client, progress=interrupt_after_two)
+    kept = sorted(p.name for p in (out / "chunks").glob("*.parquet"))
+    assert len(kept) == 2
+    assert not any(f.status == "pending" for f in client.futures.values())
+    resumed = sweep(tiny(), out, client=client)
+    assert (resumed.skipped, resumed.computed, resumed.remaining) == (2, 6, 0)
+    _same_rows(load_results(out), serial)
+
+
 def test_a_lost_worker_costs_no_chunk(cluster, serial, tmp_path):
     """A worker killed while the sweep runs: Dask replaces it and recomputes its chunks."""
     local, client = cluster
