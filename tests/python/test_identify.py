@@ -609,6 +609,23 @@ def test_parameters_round_trip_and_drive_the_simulator(clean_report, tmp_path):
     assert again.rms == pytest.approx(clean_report.validation.rms, rel=1e-9)
 
 
+def test_validation_with_the_stiff_step_agrees_with_rk4(clean_report):
+    """ROS2 at the 1-ms record period against RK4 on the stable step, on the same model and
+    measurement: the simulated curvatures within 0.2% of each segment's range, the validation
+    error within 0.1% of the range and R² within 1e-4 of RK4's (issue: nothing in the
+    identification validation changes beyond tolerance). On this noise-free fit RK4's error is
+    0.015–0.018% of the range and ROS2's 0.036–0.038%: its step error is the difference."""
+    rk4 = idf.validate(clean_report.params, clean_report.data)
+    ros2 = idf.validate(clean_report.params, clean_report.data, integrator="ros2")
+    assert (rk4.integrator, ros2.integrator, ros2.dt) == ("rk4", "ros2", 1e-3)
+    spread = np.ptp(rk4.measured, axis=0)
+    assert np.all(np.abs(ros2.simulated - rk4.simulated).max(axis=0) < 2e-3 * spread)
+    assert np.all(np.abs(ros2.relative_rms - rk4.relative_rms) < 1e-3)
+    assert np.all(np.abs(ros2.r2 - rk4.r2) < 1e-4)
+    with pytest.raises(ValueError, match="integrator must be"):
+        idf.validate(clean_report.params, clean_report.data, integrator="euler")
+
+
 def test_figures(clean_report, tmp_path):
     fig3 = figures_identify.plot_identification(clean_report, tmp_path / "fig3.png")
     assert fig3.stat().st_size > 20_000

@@ -10,6 +10,7 @@ the ramps). The same plan serves the output-error refinement.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -43,7 +44,9 @@ class Validation:
     x0 : ndarray, shape (4,)
         Initial state ``(q1, q2, q1', q2')`` of the simulation (from the smooth fit).
     dt : float
-        RK4 step used (s).
+        Plant step used (s).
+    integrator : str
+        ``'rk4'`` (the reference) or ``'ros2'`` (:func:`validate` with ``integrator='ros2'``).
     """
 
     time: Array
@@ -54,6 +57,7 @@ class Validation:
     r2: Array
     x0: Array
     dt: float
+    integrator: str = "rk4"
 
 
 # Pressure schedule / record step of the validation simulation (s); a multiple of dt.
@@ -123,8 +127,8 @@ def _interpolate(result: Any, plan: _Plan) -> Array:
     return out
 
 
-def _run(params: CiliumParams, plan: _Plan) -> Array:
-    kwargs: dict[str, Any] = {}
+def _run(params: CiliumParams, plan: _Plan, integrator: str = "rk4") -> Array:
+    kwargs: dict[str, Any] = {"integrator": integrator}
     if plan.trapezoid is not None:
         kwargs["pressure"] = plan.trapezoid
     else:
@@ -170,7 +174,7 @@ def _run_many(plants: list[CiliumParams], plan: _Plan) -> list[Array | None]:
     return results
 
 
-def _validation(simulated: Array, plan: _Plan) -> Validation:
+def _validation(simulated: Array, plan: _Plan, integrator: str = "rk4") -> Validation:
     error = simulated - plan.measured
     rms = np.sqrt(np.mean(error**2, axis=0))
     spread = np.ptp(plan.measured, axis=0)
@@ -188,10 +192,13 @@ def _validation(simulated: Array, plan: _Plan) -> Validation:
         r2=r2,
         x0=plan.x0,
         dt=plan.dt,
+        integrator=integrator,
     )
 
 
-def validate(params: CiliumParams, data: IdentificationData) -> Validation:
+def validate(
+    params: CiliumParams, data: IdentificationData, *, integrator: str = "rk4"
+) -> Validation:
     """Simulates ``params`` with the measured pressures and compares with the measured
     curvatures (the paper's Fig. 3, bottom).
 
@@ -205,6 +212,12 @@ def validate(params: CiliumParams, data: IdentificationData) -> Validation:
         The model to simulate (e.g. ``report.params``).
     data : IdentificationData
         The measurement.
+    integrator : {'rk4', 'ros2'}
+        ``'rk4'`` (default): RK4 on the stable step, the reference. ``'ros2'``: the stiff step
+        at the 1-ms record period itself (the input held over each millisecond); on the
+        default cilium's noise-free identification its curvatures are within 0.2% of the
+        range of RK4's and its error 0.036–0.038% of the range against RK4's 0.015–0.018%
+        (tests/python/test_identify.py): fine to compare models, not to certify a 0.02% fit.
 
     Returns
     -------
@@ -217,5 +230,9 @@ def validate(params: CiliumParams, data: IdentificationData) -> Validation:
     """
     if not isinstance(params, CiliumParams):
         raise ValueError("params must be a cilia.CiliumParams")
+    if integrator not in ("rk4", "ros2"):
+        raise ValueError(f"integrator must be 'rk4' or 'ros2', got {integrator!r}")
     plan = _plan(params, data)
-    return _validation(_run(params, plan), plan)
+    if integrator == "ros2":
+        plan = dataclasses.replace(plan, dt=_RECORD_STEP, every=1)
+    return _validation(_run(params, plan, integrator), plan, integrator)
