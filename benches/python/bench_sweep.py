@@ -14,7 +14,7 @@ Then scaling efficiency (2 workers over twice 1 worker), the sweep's throughput 
 batch's on the same cores (target: >= 90% at >= 1000 plants per task) and the projected time of
 10^6 plants on 100 cores at the measured per-core rate and efficiency.
 
-Run: ``python benches/python/bench_sweep.py [--plants 2000 --chunk 1000]`` (after
+Run: ``python benches/python/bench_sweep.py [--plants 8000 --chunk 1000]`` (after
 ``pip install '.[sweep]'``).
 """
 
@@ -107,7 +107,7 @@ def child(function: str, threads: int, *args) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plants", type=int, default=2000, help="plants per row")
+    parser.add_argument("--plants", type=int, default=8000, help="plants per row")
     parser.add_argument("--chunk", type=int, default=1000, help="plants per task")
     parser.add_argument("--cycles", type=float, default=10.0, help="1-s cycles per loop")
     args = parser.parse_args()
