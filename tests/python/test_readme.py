@@ -34,3 +34,20 @@ def test_rod_example_runs_and_its_comment_is_true():
     assert run.metrics.area_ratio == pytest.approx(1.04, abs=0.03)
     assert run.metrics.tracking_rms < 5e-5
     assert max(run.metrics.saturation_fraction) < 0.1
+
+
+def test_sweep_example_runs_and_its_comments_are_true(tmp_path, monkeypatch):
+    # The README's third example: a small yield sweep on a local Dask cluster (about 15 s).
+    import os
+
+    if os.environ.get("CILIA_REQUIRE_EXTRAS") != "1":
+        pytest.importorskip("distributed")
+    code = re.findall(r"```python\n(.*?)```", README.read_text("utf-8"), re.S)[2]
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "README sweep example", "exec"), namespace)
+    run, rows = namespace["run"], namespace["rows"]
+    assert run.complete
+    assert len(rows["plant"]) == 300
+    assert run.summary == Path("yield") / "summary.html"
+    assert (tmp_path / "yield" / "summary.html").stat().st_size > 10_000
