@@ -181,7 +181,9 @@ def _analyse(
     phase = np.unwrap(np.angle(open_loop))
     # Gain margin: where the phase first falls through -180°.
     below = np.flatnonzero(phase <= -math.pi)
-    gain_margin = math.inf if below.size == 0 else float(1.0 / mag[below[0]])
+    # A vanishing loop there has an infinite margin (Python floats: no overflow warning).
+    at = float(mag[below[0]]) if below.size else 0.0
+    gain_margin = 1.0 / at if at > 0.0 else math.inf
     above = np.flatnonzero(mag >= 1.0)
     if above.size == 0:
         return math.nan, gain_margin, math.inf, feedthrough
