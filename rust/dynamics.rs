@@ -189,9 +189,7 @@ pub fn forward_dynamics(
     qd: &Vector2<f64>,
     pressure: &Vector2<f64>,
 ) -> Result<Vector2<f64>, ModelError> {
-    if !(all_finite(q) && all_finite(qd) && all_finite(pressure)) {
-        return Err(ModelError::NonFiniteInput);
-    }
+    // forward_dynamics_from checks the inputs' finiteness.
     let mass = mass_matrix(params, q);
     forward_dynamics_from(params, &mass, &damping_matrix(params, q), q, qd, pressure)
 }

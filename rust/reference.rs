@@ -141,6 +141,8 @@ impl core::fmt::Display for ReferenceError {
 struct SingularValues {
     mu_min: f64,
     mu_max: f64,
+    /// `|det J| = σ_min σ_max`.
+    det_abs: f64,
     /// `JᵀJ` as `(a, b, c)` = `(G11, G12, G22)`.
     gram: (f64, f64, f64),
 }
@@ -164,6 +166,7 @@ impl SingularValues {
         Self {
             mu_min,
             mu_max,
+            det_abs: det.abs(),
             gram: (a, b, c),
         }
     }
@@ -191,28 +194,11 @@ impl SingularValues {
     /// Condition number `σ_max/σ_min = μ_max/|det J|` (∞ at a singular pose).
     #[inline]
     fn condition(&self) -> f64 {
-        let det_abs = sqrt(self.mu_min * self.mu_max);
-        if det_abs > 0.0 {
-            self.mu_max / det_abs
+        if self.det_abs > 0.0 {
+            self.mu_max / self.det_abs
         } else {
             f64::INFINITY
         }
-    }
-}
-
-/// Condition number `σ_max/σ_min = μ_max/|det J|` of a 2×2 `J` (∞ when singular), without the
-/// smallest singular value's eigenvector (what the curvature-mode reference reports).
-#[inline(always)]
-fn condition_number(j: &Matrix2<f64>) -> f64 {
-    let g = j.transpose() * j;
-    let (a, b, c) = (g[(0, 0)], g[(0, 1)], g[(1, 1)]);
-    let half = 0.5 * (a - c);
-    let mu_max = 0.5 * (a + c) + sqrt(half * half + b * b);
-    let det_abs = j.determinant().abs();
-    if det_abs > 0.0 {
-        mu_max / det_abs
-    } else {
-        f64::INFINITY
     }
 }
 
@@ -422,7 +408,7 @@ fn branch_sample(
         qdd: b.qdd - e * (cfg.kappa * cfg.kappa),
         tip_desired: point.tip,
         tip: k.position,
-        condition: condition_number(&k.jacobian),
+        condition: SingularValues::of(&k.jacobian).condition(),
         damping: 0.0,
     };
     (r, angles)

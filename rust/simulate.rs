@@ -464,29 +464,8 @@ pub fn simulate_observed<C: Controller>(
     cfg: &SimulationConfig,
     observer: impl FnMut(f64) -> bool,
 ) -> Result<Trajectory, Box<SimulationError>> {
-    let fail = |kind| {
-        Box::new(SimulationError {
-            kind,
-            partial: Trajectory::default(),
-        })
-    };
-    if let Err(kind) = cfg.validate() {
-        return Err(fail(kind));
-    }
-    let samples = cfg.recorded_samples();
-    let too_large = SimulationErrorKind::RecordTooLarge {
-        samples,
-        bytes: cfg.record_bytes(),
-        budget: cfg.memory_budget,
-    };
-    if cfg.record_bytes() > cfg.memory_budget as f64 {
-        return Err(fail(too_large));
-    }
     let mut record = Trajectory::default();
-    if record.samples.try_reserve_exact(samples).is_err() {
-        return Err(fail(too_large));
-    }
-    match simulate_into(plant, controller, x0, cfg, &mut record, observer) {
+    match simulate_reusing(plant, controller, x0, cfg, &mut record, observer) {
         Ok(()) => Ok(record),
         Err(mut e) => {
             e.partial = record;

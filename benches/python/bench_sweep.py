@@ -70,17 +70,11 @@ def distributed_run(plants: int, chunk: int, cycles: float, workers: int) -> dic
 
     import distributed
 
-    from cilia.population import sweep
+    from cilia.population import local_cluster, sweep
 
     spec = _spec(plants, chunk, cycles)
     with (
-        distributed.LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            env={"RAYON_NUM_THREADS": "1"},
-        ) as cluster,
+        local_cluster(workers) as cluster,
         distributed.Client(cluster) as client,
         tempfile.TemporaryDirectory() as tmp,
     ):

@@ -235,14 +235,8 @@ fn config(
             "valve_time_constant must be finite and >= 0 (s)",
         ));
     }
-    if cfg.integrator == Integrator::Ros2
-        && (cfg.control == ControlTiming::Continuous || valve_time_constant > 0.0)
-    {
-        return Err(value_error(
-            "integrator 'ros2' needs timing='sampled' and valve_time_constant=0; use 'rk4' \
-             for continuous control or valve dynamics",
-        ));
-    }
+    // ROS2's own conditions (sampled control, ideal valves) are the core's to refuse
+    // (SimulationConfig::validate), before any step.
     Ok(cfg)
 }
 
@@ -376,21 +370,31 @@ fn result_dict<'py>(
     tr: &Trajectory,
     source: &Source,
     period: Option<f64>,
+    cfg: &SimulationConfig,
 ) -> PyResult<Bound<'py, PyDict>> {
     let closed = matches!(source, Source::Tracking(_));
     let d = record_to_dict(py, &tr.samples, closed)?;
+    let (period, metrics) = run_metrics(tr, source, period);
+    if !tr.samples.is_empty() {
+        d.set_item("metrics", metrics_to_dict(py, &metrics)?)?;
+    }
+    d.set_item("period", period)?;
+    set_method(&d, cfg)?;
+    Ok(d)
+}
+
+/// The metrics period (given, else the source's cycle, else the whole run) and the metrics
+/// over it, with the source's desired area and convergence tolerance.
+fn run_metrics(
+    tr: &Trajectory,
+    source: &Source,
+    period: Option<f64>,
+) -> (f64, crate::simulate::Metrics) {
     let (p, area) = source.cycle();
     let period = period
         .or(p)
         .unwrap_or_else(|| tr.samples.last().map_or(0.0, |s| s.t));
-    if !tr.samples.is_empty() {
-        d.set_item(
-            "metrics",
-            metrics_to_dict(py, &tr.metrics(period, area, tolerance(area)))?,
-        )?;
-    }
-    d.set_item("period", period)?;
-    Ok(d)
+    (period, tr.metrics(period, area, tolerance(area)))
 }
 
 /// What a run's result says of how it was computed.
@@ -662,11 +666,7 @@ pub fn simulate<'py>(
         simulate_observed(&plant, &source, x0, &cfg, observer)
     });
     match outcome {
-        Ok(tr) => {
-            let d = result_dict(py, &tr, &source, period)?;
-            set_method(&d, &cfg)?;
-            Ok(d)
-        }
+        Ok(tr) => result_dict(py, &tr, &source, period, &cfg),
         Err(e) => Err(simulation_error(py, &e, &source, interrupt)),
     }
 }
@@ -803,11 +803,7 @@ pub fn simulate_batch<'py>(
     let out = PyList::empty(py);
     for ((_, source, _), r) in jobs.iter().zip(results) {
         match r {
-            Ok(tr) => {
-                let d = result_dict(py, &tr, source, period)?;
-                set_method(&d, &cfg)?;
-                out.append(d)?
-            }
+            Ok(tr) => out.append(result_dict(py, &tr, source, period, &cfg)?)?,
             Err(e) => {
                 let d = PyDict::new(py);
                 let err = simulation_error(py, &e, source, None);
@@ -880,13 +876,7 @@ fn measured_batch<'py>(
     period: Option<f64>,
 ) -> PyResult<Bound<'py, PyList>> {
     let cancel = AtomicBool::new(false);
-    let measure = |source: &Source, tr: &Trajectory| {
-        let (p, area) = source.cycle();
-        let period = period
-            .or(p)
-            .unwrap_or_else(|| tr.samples.last().map_or(0.0, |s| s.t));
-        (period, tr.metrics(period, area, tolerance(area)))
-    };
+    let measure = |source: &Source, tr: &Trajectory| run_metrics(tr, source, period);
     let results = run_interruptible(py, &cancel, || {
         simulate_batch_measured(jobs, cfg, &cancel, measure)
     })?;

@@ -28,6 +28,7 @@ from cilia.population import (
     SweepSpec,
     chunk_keys,
     load_results,
+    local_cluster,
     run_chunk,
     run_serial,
     sensitivities,
@@ -55,16 +56,7 @@ def tiny(**overrides) -> SweepSpec:
 
 @pytest.fixture(scope="module")
 def cluster():
-    with (
-        distributed.LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            env={"RAYON_NUM_THREADS": "1"},
-        ) as c,
-        distributed.Client(c) as client,
-    ):
+    with local_cluster(2) as c, distributed.Client(c) as client:
         yield c, client
 
 

@@ -9,7 +9,7 @@ folder gets an HTML summary. Needs the ``sweep`` extra (``pip install 'cilia[swe
 """
 
 from cilia.population.chunk import COLUMNS, ChunkKey, chunk_keys, run_chunk
-from cilia.population.run import SweepRun, load_results, run_serial, sweep
+from cilia.population.run import SweepRun, load_results, local_cluster, run_serial, sweep
 from cilia.population.spec import DISTRIBUTIONS, LAWS, PARAMETERS, Spread, SweepSpec
 from cilia.population.yields import YieldPoint, sensitivities, wilson_interval, yield_curves
 
@@ -25,6 +25,7 @@ __all__ = [
     "YieldPoint",
     "chunk_keys",
     "load_results",
+    "local_cluster",
     "run_chunk",
     "run_serial",
     "sensitivities",

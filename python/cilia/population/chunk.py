@@ -84,7 +84,8 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
     law = spec.laws[key.law]
     frequency = spec.frequencies[key.frequency]
     size = spec.loop_sizes[key.loop_size]
-    plants = [spec.plant(key.spread, i) for i in range(key.start, key.stop)]
+    factors = [spec.factors(key.spread, i) for i in range(key.start, key.stop)]
+    plants = [spec.plant_from(f, key.start + j) for j, f in enumerate(factors)]
     model = spec.base
     design = TipLoop.design(model.length, frequency)
     path = design.with_area_ratio(size) if size != 1.0 else design
@@ -132,7 +133,6 @@ def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.n
         "frequency": np.full(n, frequency),
         "loop_size": np.full(n, size),
     }
-    factors = [spec.factors(key.spread, i) for i in range(key.start, key.stop)]
     for p in PARAMETERS:
         for i in (1, 2):
             rows[f"{p}_{i}"] = np.array([f.get(p, (1.0, 1.0))[i - 1] for f in factors])

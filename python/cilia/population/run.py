@@ -133,20 +133,25 @@ def _client(
         with distributed.Client(scheduler) as c:
             yield c, getattr(c, "dashboard_link", None)
         return
-    n = workers if workers is not None else (os.cpu_count() or 1)
-    if n < 1:
-        raise ValueError(f"workers must be >= 1, got {n}")
-    with (
-        distributed.LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            env={"RAYON_NUM_THREADS": "1"},
-        ) as cluster,
-        distributed.Client(cluster) as c,
-    ):
+    with local_cluster(workers) as cluster, distributed.Client(cluster) as c:
         yield c, getattr(c, "dashboard_link", None)
+
+
+def local_cluster(workers: int | None = None) -> Any:
+    """The local Dask cluster a sweep runs on by default: ``workers`` single-threaded worker
+    processes (default: one per core), each Rust batch on one thread (``RAYON_NUM_THREADS=1``),
+    the dashboard on a free port. Use it as a context manager."""
+    distributed = _need("distributed")
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {n!r}")
+    return distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=":0",
+        env={"RAYON_NUM_THREADS": "1"},
+    )
 
 
 def sweep(

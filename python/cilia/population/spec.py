@@ -221,7 +221,11 @@ class SweepSpec:
 
     def plant(self, spread_index: int, plant: int) -> CiliumParams:
         """Plant ``plant`` at ``spreads[spread_index]``."""
-        factors = self.factors(spread_index, plant)
+        return self.plant_from(self.factors(spread_index, plant), plant)
+
+    def plant_from(self, factors: Mapping[str, tuple[float, float]], plant: int) -> CiliumParams:
+        """The base cilium with ``factors`` (from :meth:`factors`) applied; ``plant`` names it."""
+        factors = dict(factors)
         mass = factors.pop("mass", None)
         length = factors.pop("length", None)
         p = self.base
