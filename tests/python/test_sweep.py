@@ -312,17 +312,16 @@ def test_each_plant_gets_the_rk4_step_it_needs():
 # -- the yield study ----------------------------------------------------------------------
 
 
-def test_wilson_interval_matches_its_closed_form_and_edges():
-    lo, hi = wilson_interval(8, 10)
-    # Wilson (1927): centre (p + z²/2n)/(1 + z²/n), half-width z√(p(1−p)/n + z²/4n²)/(1 + z²/n).
-    z = 1.959963984540054
-    p, n = 0.8, 10
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    assert (lo, hi) == pytest.approx((centre - half, centre + half), rel=1e-12)
+def test_wilson_interval_matches_scipys_and_its_edges():
+    from scipy.stats import binomtest
+
+    # An independent implementation: SciPy's score interval for the binomial proportion.
+    for k, n in ((8, 10), (0, 20), (20, 20), (3, 1000), (517, 1000)):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), rel=1e-12, abs=1e-15)
     assert wilson_interval(0, 20)[0] == 0.0
-    assert wilson_interval(20, 20)[1] == pytest.approx(1.0)
-    assert 0 < wilson_interval(0, 20)[1] < 0.2
+    assert wilson_interval(20, 20)[1] == 1.0
+    assert math.isnan(wilson_interval(0, 0)[0])
 
 
 def test_yields_and_sensitivities_follow_their_definitions(serial):
