@@ -22,6 +22,7 @@ import numpy as np
 
 import cilia
 from cilia import render, video
+from cilia.vision.reader import luma
 
 
 def best_of(repeats: int, run) -> float:
@@ -54,7 +55,7 @@ def main() -> None:
             with av.open(str(path)) as container:
                 stream = container.streams.video[0]
                 stream.thread_type = "AUTO"
-                return [video._luma(f).copy() for f in container.decode(stream)]
+                return [luma(f).copy() for f in container.decode(stream)]
 
         decoded = decode()
         decode_time = best_of(arguments.repeats, decode)

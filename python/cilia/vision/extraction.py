@@ -1,0 +1,497 @@
+"""The extraction run over many frames: rows streamed to an atomically written CSV, a summary,
+partial results kept on interruption."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time as _time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cilia._io import read_csv_rows
+from cilia.vision.calibration import Calibration, estimate_calibration
+from cilia.vision.flags import FrameFlag
+from cilia.vision.measurement import FrameMeasurement, failed_measurement, measure_frame
+from cilia.vision.reader import VideoFrames
+from cilia.vision.settings import ExtractionSettings
+
+CSV_COLUMNS = (
+    "frame",
+    "time_s",
+    "q1_per_m",
+    "q2_per_m",
+    "rms1_m",
+    "rms2_m",
+    "points1",
+    "points2",
+    "length_ratio",
+    "flags",
+)
+
+
+@dataclass
+class ExtractionSummary:
+    """What a run measured and what failed.
+
+    Attributes
+    ----------
+    frames : int
+        Rows written (one per decoded frame, plus one for a decoding fault).
+    measured : int
+        Rows with both curvatures.
+    failures : dict of str to int
+        Rows per flag name (a row may count under several).
+    fault : str or None
+        Why reading stopped early (corrupt or truncated file), if it did.
+    expected_frames : int or None
+        Frames announced by the container.
+    elapsed : float
+        Wall time (s).
+    output : Path or None
+        The CSV written (the ``.partial.csv`` one after an interruption).
+    interrupted : bool
+        Whether the run stopped on an exception or KeyboardInterrupt.
+    errors : list of str
+        The first ten messages of measurements that raised (rows flagged ``ERROR``).
+    """
+
+    frames: int = 0
+    measured: int = 0
+    failures: dict[str, int] = field(default_factory=dict)
+    fault: str | None = None
+    expected_frames: int | None = None
+    elapsed: float = 0.0
+    output: Path | None = None
+    interrupted: bool = False
+    errors: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> int:
+        """Rows without both curvatures."""
+        return self.frames - self.measured
+
+    @property
+    def rate(self) -> float:
+        """Frames per second of wall time."""
+        return self.frames / self.elapsed if self.elapsed > 0 else math.nan
+
+    def __str__(self) -> str:
+        lines = [f"{self.measured}/{self.frames} frames measured, {self.failed} failed"]
+        lines += [f"  {name}: {count}" for name, count in sorted(self.failures.items())]
+        lines += [f"  error in {message}" for message in self.errors]
+        if self.fault:
+            lines.append(f"  stopped early: {self.fault}")
+        if self.interrupted:
+            lines.append("  interrupted: partial results kept")
+        if self.output is not None:
+            lines.append(f"  written to {self.output}")
+        return "\n".join(lines)
+
+
+@dataclass
+class ExtractionResult:
+    """Curvatures per frame, with the calibration used and a summary.
+
+    Attributes
+    ----------
+    frame : ndarray of int, shape (N,)
+    time : ndarray, shape (N,)
+        Frame time (s).
+    q : ndarray, shape (N, 2)
+        Curvatures (1/m); NaN where not measured.
+    rms : ndarray, shape (N, 2)
+        Fit residuals (m).
+    points : ndarray of int, shape (N, 2)
+        Centerline points per segment.
+    length_ratio : ndarray, shape (N,)
+    flags : ndarray of int, shape (N,)
+        :class:`FrameFlag` values.
+    calibration : Calibration or None
+    summary : ExtractionSummary
+    """
+
+    frame: NDArray[np.int64]
+    time: NDArray[np.float64]
+    q: NDArray[np.float64]
+    rms: NDArray[np.float64]
+    points: NDArray[np.int64]
+    length_ratio: NDArray[np.float64]
+    flags: NDArray[np.int64]
+    calibration: Calibration | None
+    summary: ExtractionSummary
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        """Rows with both curvatures."""
+        return np.all(np.isfinite(self.q), axis=1)
+
+
+class _Rows:
+    """Collects rows in memory and streams them to a temporary CSV beside the output."""
+
+    def __init__(self, output: Path | None, flush_every: int = 25) -> None:
+        self.output = output
+        self.rows: list[tuple] = []
+        self.flush_every = flush_every
+        self.handle = None
+        self.temporary: Path | None = None
+        if output is not None:
+            output.parent.mkdir(parents=True, exist_ok=True)
+            self.temporary = output.with_name(f".{output.name}.{os.getpid()}.tmp")
+            self.handle = open(self.temporary, "w", newline="")  # noqa: SIM115 - closed in finish
+            self.writer = csv.writer(self.handle)
+            self.writer.writerow(CSV_COLUMNS)
+
+    def add(self, index: int, time: float, measurement: FrameMeasurement) -> None:
+        row = (
+            index,
+            time,
+            float(measurement.q[0]),
+            float(measurement.q[1]),
+            float(measurement.rms[0]),
+            float(measurement.rms[1]),
+            measurement.points[0],
+            measurement.points[1],
+            measurement.length_ratio,
+            int(measurement.flags),
+        )
+        self.rows.append(row)
+        if self.handle is not None:
+            self.writer.writerow(
+                [
+                    index,
+                    f"{time:.6f}",
+                    *(f"{v:.6g}" for v in row[2:6]),
+                    row[6],
+                    row[7],
+                    f"{row[8]:.6g}",
+                    measurement.flags.names(),
+                ]
+            )
+            if len(self.rows) % self.flush_every == 0:
+                self.handle.flush()
+
+    def finish(self, complete: bool) -> Path | None:
+        """Close the file; move it into place, or to ``<stem>.partial<suffix>`` if incomplete."""
+        if self.handle is None or self.output is None or self.temporary is None:
+            return None
+        self.handle.close()
+        target = (
+            self.output
+            if complete
+            else self.output.with_name(f"{self.output.stem}.partial{self.output.suffix}")
+        )
+        # os.replace is atomic on one filesystem: readers see the old file or the whole new one.
+        os.replace(self.temporary, target)
+        return target
+
+    def result(
+        self, calibration: Calibration | None, summary: ExtractionSummary
+    ) -> ExtractionResult:
+        columns = list(zip(*self.rows, strict=True)) if self.rows else [[] for _ in CSV_COLUMNS]
+        return ExtractionResult(
+            frame=np.asarray(columns[0], dtype=np.int64),
+            time=np.asarray(columns[1], dtype=float),
+            q=np.asarray(np.stack([columns[2], columns[3]], axis=1), dtype=float).reshape(-1, 2),
+            rms=np.asarray(np.stack([columns[4], columns[5]], axis=1), dtype=float).reshape(-1, 2),
+            points=np.asarray(np.stack([columns[6], columns[7]], axis=1), dtype=np.int64).reshape(
+                -1, 2
+            ),
+            length_ratio=np.asarray(columns[8], dtype=float),
+            flags=np.asarray(columns[9], dtype=np.int64),
+            calibration=calibration,
+            summary=summary,
+        )
+
+
+class _Progress:
+    """A rich progress bar with frames per second, or nothing."""
+
+    def __init__(self, enabled: bool, total: int | None, description: str) -> None:
+        self.progress = None
+        if not enabled:
+            return
+        from rich.progress import (  # imported here: only interactive runs draw a bar
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            ProgressColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+        from rich.text import Text
+
+        class _Rate(ProgressColumn):
+            def render(self, task) -> Text:
+                speed = task.finished_speed or task.speed
+                return Text(f"{speed:6.0f} fps" if speed else "    ? fps")
+
+        self.progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            _Rate(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task(description, total=total)
+
+    def advance(self) -> None:
+        if self.progress is not None:
+            self.progress.advance(self.task)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+
+def _run(
+    frames: Iterable[tuple[int, float, NDArray]],
+    calibration: Calibration,
+    settings: ExtractionSettings,
+    output: Path | None,
+    progress: bool,
+    total: int | None,
+    fault: callable | None = None,
+    fps: float = math.nan,
+    expected: int | None = None,
+) -> ExtractionResult:
+    rows = _Rows(output)
+    summary = ExtractionSummary(expected_frames=expected)
+    bar = _Progress(progress, total, "extracting")
+    started = _time.perf_counter()
+    complete = False
+    try:
+        for index, time, image in frames:
+            try:
+                measurement = measure_frame(image, calibration, settings)
+            except Exception as error:  # one bad frame must not end a long run
+                measurement = failed_measurement(FrameFlag.ERROR)
+                if len(summary.errors) < 10:
+                    summary.errors.append(f"frame {index}: {type(error).__name__}: {error}")
+            rows.add(index, time, measurement)
+            summary.frames += 1
+            if measurement.ok:
+                summary.measured += 1
+            for flag in FrameFlag:
+                if flag and flag in measurement.flags:
+                    summary.failures[flag.name] = summary.failures.get(flag.name, 0) + 1
+            bar.advance()
+        summary.fault = fault() if fault is not None else None
+        if summary.fault is not None:
+            # One flagged row where the data ends, so that the CSV itself says so.
+            index = rows.rows[-1][0] + 1 if rows.rows else 0
+            time = rows.rows[-1][1] + 1.0 / fps if rows.rows and fps > 0 else math.nan
+            rows.add(index, time, failed_measurement(FrameFlag.DECODE_ERROR))
+            summary.frames += 1
+            summary.failures["DECODE_ERROR"] = summary.failures.get("DECODE_ERROR", 0) + 1
+        complete = True
+    finally:
+        bar.close()
+        summary.elapsed = _time.perf_counter() - started
+        summary.interrupted = not complete
+        summary.output = rows.finish(complete)
+    return rows.result(calibration, summary)
+
+
+def extract_frames(
+    frames: Iterable[NDArray],
+    calibration: Calibration,
+    *,
+    fps: float,
+    settings: ExtractionSettings | None = None,
+    output: str | Path | None = None,
+    progress: bool = False,
+) -> ExtractionResult:
+    """Measure every frame of an in-memory sequence (see :func:`extract`).
+
+    Parameters
+    ----------
+    frames : iterable of ndarray
+        Grey or BGR images.
+    calibration : Calibration
+    fps : float
+        Frame rate (Hz), > 0: frame ``i`` is at ``i / fps``.
+    settings : ExtractionSettings, optional
+    output : str or Path, optional
+        CSV to stream rows to.
+    progress : bool
+        Draw a progress bar.
+
+    Returns
+    -------
+    ExtractionResult
+    """
+    if not (math.isfinite(fps) and fps > 0.0):
+        raise ValueError(f"fps must be finite and > 0 (Hz), got {fps!r}")
+    total = len(frames) if hasattr(frames, "__len__") else None
+    numbered = ((i, i / fps, frame) for i, frame in enumerate(frames))
+    return _run(
+        numbered,
+        calibration,
+        settings or ExtractionSettings(),
+        Path(output) if output is not None else None,
+        progress,
+        total,
+        fps=fps,
+    )
+
+
+def extract(
+    video: str | Path,
+    output: str | Path | None = None,
+    calibration: Calibration | None = None,
+    *,
+    settings: ExtractionSettings | None = None,
+    reference_frame: int = 0,
+    lengths: Sequence[float] = (3e-3, 5e-3),
+    diameter: float = 1e-3,
+    tip: str = "round",
+    scale: float | None = None,
+    base: Sequence[float] | None = None,
+    direction: float | None = None,
+    mirror: bool = False,
+    roi: tuple[int, int, int, int] | None = None,
+    progress: bool = False,
+) -> ExtractionResult:
+    """Curvatures ``(q1, q2)`` of every frame of a video (paper Sec. II-B, DESIGN.md §8).
+
+    Rows ``frame, time_s, q1_per_m, q2_per_m, rms1_m, rms2_m, points1, points2, length_ratio,
+    flags`` are streamed to a temporary file beside ``output`` and moved into place when the run
+    ends (atomically). If the run is interrupted (an exception, KeyboardInterrupt) the rows so
+    far are kept in ``<stem>.partial<suffix>`` and the exception propagates. A frame that
+    cannot be measured gets NaN and flags, never an exception; a file that stops decoding keeps
+    the rows before the fault, ends with a ``DECODE_ERROR`` row and says so in the summary.
+
+    Parameters
+    ----------
+    video : str or Path
+        Any file PyAV (FFmpeg) reads.
+    output : str or Path, optional
+        CSV file to write.
+    calibration : Calibration, optional
+        Scale and base pose. When omitted it is estimated (:func:`estimate_calibration`) from
+        frame ``reference_frame``, which must show the cilium straight, using the hints
+        ``lengths``, ``diameter``, ``tip``, ``scale``, ``base``, ``direction``, ``mirror``,
+        ``roi`` (ignored when a calibration is given).
+    settings : ExtractionSettings, optional
+        Per-frame tuning.
+    reference_frame : int
+        Index of the straight frame to calibrate from, >= 0.
+    progress : bool
+        Draw a progress bar with the frame rate (rich).
+
+    Returns
+    -------
+    ExtractionResult
+
+    Raises
+    ------
+    ValueError
+        If the file cannot be opened as a video, or calibration fails.
+    """
+    if int(reference_frame) != reference_frame or reference_frame < 0:
+        raise ValueError(f"reference_frame must be an integer >= 0, got {reference_frame!r}")
+    settings = settings or ExtractionSettings()
+    reader = VideoFrames(Path(video))
+    try:
+        frames = iter(reader)
+        buffered: list[tuple[int, float, NDArray]] = []
+        if calibration is None:
+            for item in frames:
+                buffered.append((item[0], item[1], item[2].copy()))
+                if item[0] >= reference_frame:
+                    break
+            if not buffered or buffered[-1][0] < reference_frame:
+                raise ValueError(
+                    f"reference_frame = {reference_frame} is beyond the video's "
+                    f"{len(buffered)} decodable frames"
+                )
+            calibration = estimate_calibration(
+                buffered[-1][2],
+                lengths=lengths,
+                diameter=diameter,
+                tip=tip,
+                scale=scale,
+                base=base,
+                direction=direction,
+                mirror=mirror,
+                roi=roi,
+                settings=settings,
+            )
+
+        def chained():
+            yield from buffered
+            yield from frames
+
+        # Decoding stays in this thread: a read-ahead thread was measured slower (PyAV holds
+        # the GIL while decoding, and the GIL hand-offs around every OpenCV call cost more than
+        # the overlap gains on two cores).
+        return _run(
+            chained(),
+            calibration,
+            settings,
+            Path(output) if output is not None else None,
+            progress,
+            reader.expected,
+            fault=lambda: reader.fault,
+            fps=reader.fps,
+            expected=reader.expected,
+        )
+    finally:
+        reader.close()
+
+
+def read_curvatures(path: str | Path) -> ExtractionResult:
+    """Load a curvature CSV written by :func:`extract`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ExtractionResult
+        With ``calibration=None`` and a summary rebuilt from the flags.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or is not such a CSV.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"curvature file {str(path)!r} is not a file")
+    rows = _Rows(None)
+    summary = ExtractionSummary(output=path)
+    reader = iter(read_csv_rows(path))  # binary or malformed CSV: a ValueError
+    header = next(reader, None)
+    if header is None or tuple(header[: len(CSV_COLUMNS)]) != CSV_COLUMNS:
+        raise ValueError(f"{str(path)!r} is not a curvature CSV (header {CSV_COLUMNS})")
+    for number, record in enumerate(reader, start=2):
+        try:
+            flags = FrameFlag.parse(record[9]) if len(record) > 9 else FrameFlag.OK
+            measurement = FrameMeasurement(
+                q=np.array([float(record[2]), float(record[3])]),
+                rms=np.array([float(record[4]), float(record[5])]),
+                points=(int(record[6]), int(record[7])),
+                length_ratio=float(record[8]),
+                flags=flags,
+            )
+            rows.add(int(record[0]), float(record[1]), measurement)
+        except (ValueError, IndexError, KeyError) as error:
+            raise ValueError(f"{str(path)!r} line {number}: bad row ({error})") from error
+        summary.frames += 1
+        summary.measured += int(measurement.ok)
+        for flag in FrameFlag:
+            if flag and flag in flags:
+                summary.failures[flag.name] = summary.failures.get(flag.name, 0) + 1
+    return rows.result(None, summary)

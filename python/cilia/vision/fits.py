@@ -1,0 +1,239 @@
+"""Arc fits of centreline points: the definition of ``q`` every measurement shares
+(DESIGN.md §8)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cilia import pcc
+from cilia.vision.settings import ExtractionSettings
+
+
+def fit_arc_with_pose(points: ArrayLike, origin: ArrayLike, angle: float) -> tuple[float, float]:
+    """Curvature of an arc through a known point with a known tangent (DESIGN.md §8).
+
+    In the frame of the pose (``u`` along the tangent ``(sin angle, cos angle)``, ``w`` toward
+    its +x side ``(cos angle, -sin angle)``) the circle of curvature ``kappa`` through the origin
+    tangent to ``u`` is ``kappa (u^2 + w^2) / 2 - w = 0``. Its left side is, to first order, the
+    signed distance of a point to the circle, and linear in ``kappa``: least squares give
+    ``kappa = sum(w g) / sum(g^2)`` with ``g = (u^2 + w^2) / 2``. No division by ``kappa``
+    anywhere, so a straight segment is an ordinary case.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Points on the segment's centerline, model frame (m).
+    origin : array_like, shape (2,)
+        The segment's base point (m).
+    angle : float
+        The segment's base tangent angle from +y toward +x (rad).
+
+    Returns
+    -------
+    kappa : float
+        Signed curvature (1/m), > 0 toward the pose's +x side; NaN for fewer than 2 points.
+    rms : float
+        RMS of the residuals ``kappa g - w`` (m).
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    d = points - np.asarray(origin, dtype=float)
+    sin_a, cos_a = math.sin(angle), math.cos(angle)
+    u = d[:, 0] * sin_a + d[:, 1] * cos_a
+    w = d[:, 0] * cos_a - d[:, 1] * sin_a
+    g = 0.5 * (u * u + w * w)
+    denominator = float(g @ g)
+    if points.shape[0] < 2 or not denominator > 0.0:
+        return math.nan, math.nan
+    kappa = float(w @ g) / denominator
+    residual = kappa * g - w
+    return kappa, float(math.sqrt(residual @ residual / residual.size))
+
+
+def fit_circle_hyper(points: ArrayLike) -> tuple[float, float]:
+    """Signed curvature of a free algebraic circle fit (Hyper fit), continuous through zero.
+
+    Fits ``A (x^2 + y^2) + B x + C y + D = 0`` with the Hyper constraint (Al-Sharadqah and
+    Chernov 2009, unbiased to second order), and returns ``kappa = 2A / sqrt(B^2 + C^2 - 4AD)``
+    with the coefficients' overall sign chosen so that ``kappa > 0`` means the points, in their
+    order, turn toward the +x side of their direction of travel (clockwise in the model frame,
+    DESIGN.md §2). A straight line is ``A = 0``: no special case.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 2)
+        Ordered points (m), N >= 3.
+
+    Returns
+    -------
+    kappa : float
+        Signed curvature (1/m); NaN for fewer than 3 points.
+    rms : float
+        RMS distance of the points to the circle (m), to first order.
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if points.shape[0] < 3:
+        return math.nan, math.nan
+    centre = points.mean(axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((points - centre) ** 2, axis=1))))
+    if not spread > 0.0:
+        return math.nan, math.nan
+    # Centred and scaled coordinates keep the 4x4 problem well conditioned.
+    x = (points[:, 0] - centre[0]) / spread
+    y = (points[:, 1] - centre[1]) / spread
+    z = x * x + y * y
+    design = np.stack([z, x, y, np.ones_like(z)], axis=1)
+    _, singular, vt = np.linalg.svd(design, full_matrices=False)
+    if singular[3] < 1e-12 * singular[0]:
+        coefficients = vt[3]
+    else:
+        y_matrix = vt.T @ np.diag(singular) @ vt
+        z_mean = float(z.mean())
+        # Inverse of the Hyper constraint matrix [[8 zm, 0, 0, 2], [0, 1, 0, 0], [0, 0, 1, 0],
+        # [2, 0, 0, 0]].
+        b_inverse = np.array(
+            [
+                [0.0, 0.0, 0.0, 0.5],
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.5, 0.0, 0.0, -2.0 * z_mean],
+            ]
+        )
+        values, vectors = np.linalg.eig(y_matrix @ b_inverse @ y_matrix)
+        values = values.real
+        positive = np.flatnonzero(values > 0.0)
+        if positive.size == 0:
+            return math.nan, math.nan
+        star = vectors[:, positive[np.argmin(values[positive])]].real
+        coefficients = np.linalg.solve(y_matrix, star)
+    a, b, c, d = coefficients
+    norm2 = b * b + c * c - 4.0 * a * d
+    if not norm2 > 0.0:
+        return math.nan, math.nan
+    # Sign: the gradient of F at the middle point must point away from the +x side of travel,
+    # so that the centre (A > 0) lies on that side.
+    travel = np.array([x[-1] - x[0], y[-1] - y[0]])
+    side = np.array([travel[1], -travel[0]])
+    middle = points.shape[0] // 2
+    gradient = np.array([2.0 * a * x[middle] + b, 2.0 * a * y[middle] + c])
+    if gradient @ side > 0.0:
+        a, b, c, d = -a, -b, -c, -d
+    scale = math.sqrt(norm2)
+    kappa = 2.0 * a / scale / spread
+    distance = (a * z + b * x + c * y + d) / scale * spread
+    return float(kappa), float(math.sqrt(np.mean(distance * distance)))
+
+
+def _fit_joint(
+    first: NDArray[np.float64],
+    second: NDArray[np.float64],
+    q: NDArray[np.float64],
+    length1: float,
+    iterations: int = 3,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Refine ``(q1, q2)`` on both segments' points at once (Gauss-Newton).
+
+    The sequential fit hands segment 2 the end pose of segment 1 as exact; an error of ``q1``
+    then tilts segment 2's frame and comes back amplified in ``q2`` (about ``-1.5 dq1`` for the
+    default lengths). Fitting both together lets segment 2's points, which are the most
+    sensitive to ``q1``, share in its estimate. Residuals are those of
+    :func:`fit_arc_with_pose`; ``d r2 / d q1`` is a central difference.
+    """
+
+    def second_residual(q1: float, q2: float) -> NDArray[np.float64]:
+        end, angle = _arc_end(np.zeros(2), 0.0, q1, length1)
+        d = second - end
+        sin_a, cos_a = math.sin(angle), math.cos(angle)
+        u = d[:, 0] * sin_a + d[:, 1] * cos_a
+        w = d[:, 0] * cos_a - d[:, 1] * sin_a
+        return q2 * 0.5 * (u * u + w * w) - w, 0.5 * (u * u + w * w)
+
+    g1 = 0.5 * (first[:, 0] ** 2 + first[:, 1] ** 2)
+    q = q.astype(float).copy()
+    for _ in range(iterations):
+        r1 = q[0] * g1 - first[:, 0]
+        r2, g2 = second_residual(q[0], q[1])
+        h = 1e-4 / length1
+        dr2 = (second_residual(q[0] + h, q[1])[0] - second_residual(q[0] - h, q[1])[0]) / (2 * h)
+        jtj = np.array([[g1 @ g1 + dr2 @ dr2, dr2 @ g2], [dr2 @ g2, g2 @ g2]])
+        jtr = np.array([g1 @ r1 + dr2 @ r2, g2 @ r2])
+        try:
+            q -= np.linalg.solve(jtj, jtr)
+        except np.linalg.LinAlgError:
+            break
+    r1 = q[0] * g1 - first[:, 0]
+    r2, _ = second_residual(q[0], q[1])
+    return q, np.array([math.sqrt(r1 @ r1 / r1.size), math.sqrt(r2 @ r2 / r2.size)])
+
+
+def _arc_end(origin: NDArray[np.float64], angle: float, kappa: float, length: float):
+    """End point and end angle of an arc (DESIGN.md §3 kernels, exact through kappa = 0)."""
+    t = kappa * length
+    lateral = length * float(pcc.versine_over_t(t))
+    along = length * float(pcc.sin_over_t(t))
+    sin_a, cos_a = math.sin(angle), math.cos(angle)
+    end = origin + np.array([lateral * cos_a + along * sin_a, -lateral * sin_a + along * cos_a])
+    return end, angle + t
+
+
+def fit_segments(
+    xy: ArrayLike,
+    s: ArrayLike,
+    lengths: tuple[float, float],
+    settings: ExtractionSettings | None = None,
+    *,
+    tip_margin: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[int, int]]:
+    """Each segment's curvature from points of a centreline: the definition of ``q`` that every
+    measurement in cilia shares (video frames, the Cosserat-rod plant's camera).
+
+    Segment 1 is the centreline with ``base_margin <= s <= L1 - junction_gap``, segment 2 the
+    part with ``L1 + junction_gap <= s <= L1 + L2 - tip_margin``; each is fitted by
+    ``settings.method`` (``"pose"``: :func:`fit_arc_with_pose` from the base, then from the
+    fitted end pose of segment 1, optionally refined jointly; ``"hyper"``: free circles).
+
+    Parameters
+    ----------
+    xy : array_like, shape (N, 2)
+        Centreline points in the model frame (m): base at the origin, base tangent +y.
+    s : array_like, shape (N,)
+        Their arclengths from the base (m).
+    lengths : (float, float)
+        Segment lengths (m).
+    settings : ExtractionSettings, optional
+        Margins and the fit method; defaults when omitted.
+    tip_margin : float
+        Centreline within this arclength of the tip is not used (m).
+
+    Returns
+    -------
+    q, rms : ndarray, shape (2,)
+        Curvatures (1/m) and RMS residuals (m); NaN where a segment has fewer than
+        ``settings.min_points`` points.
+    counts : (int, int)
+        Points used per segment.
+    """
+    settings = settings or ExtractionSettings()
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    s = np.asarray(s, dtype=float).ravel()
+    length1, length2 = lengths
+    gap = settings.junction_gap
+    first = (s >= settings.base_margin) & (s <= length1 - gap)
+    second = (s >= length1 + gap) & (s <= length1 + length2 - tip_margin)
+    counts = (int(first.sum()), int(second.sum()))
+    q = np.full(2, math.nan)
+    rms = np.full(2, math.nan)
+    if min(counts) < settings.min_points:
+        return q, rms, counts
+    if settings.method == "pose":
+        q[0], rms[0] = fit_arc_with_pose(xy[first], (0.0, 0.0), 0.0)
+        end, angle = _arc_end(np.zeros(2), 0.0, q[0], length1)
+        q[1], rms[1] = fit_arc_with_pose(xy[second], end, angle)
+        if settings.joint and np.all(np.isfinite(q)):
+            q, rms = _fit_joint(xy[first], xy[second], q, length1)
+    else:
+        q[0], rms[0] = fit_circle_hyper(xy[first])
+        q[1], rms[1] = fit_circle_hyper(xy[second])
+    return q, rms, counts

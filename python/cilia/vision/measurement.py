@@ -1,0 +1,233 @@
+"""One frame's measurement: outline, tip, centreline, arc fits, flags."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from cilia.vision.calibration import Calibration
+from cilia.vision.centerline import cumulative_length, longest_run, pair_edges
+from cilia.vision.fits import fit_segments
+from cilia.vision.flags import FATAL, FrameFlag
+from cilia.vision.segmentation import dark_mask, gray_image, refine_outline, smoothed_crop
+from cilia.vision.settings import ExtractionSettings
+
+
+@dataclass(frozen=True)
+class FrameMeasurement:
+    """The result of one frame.
+
+    Attributes
+    ----------
+    q : ndarray, shape (2,)
+        Curvatures ``(q1, q2)`` (1/m); NaN when not measured.
+    rms : ndarray, shape (2,)
+        RMS distance of each segment's centerline points to its fitted arc (m).
+    points : tuple of int
+        Centerline points used per segment.
+    length_ratio : float
+        Measured over calibrated centerline length (NaN when not measured).
+    flags : FrameFlag
+        Why the frame failed or is suspect; ``FrameFlag.OK`` otherwise.
+    threshold : float
+        The grey level used.
+    centerline : ndarray or None
+        Centerline points ``(u, v)`` (px), base to tip, when geometry was kept.
+    arclength : ndarray or None
+        Their arclengths (m).
+    outline : ndarray or None
+        The cilium's outline used (px), when geometry was kept.
+    """
+
+    q: NDArray[np.float64]
+    rms: NDArray[np.float64]
+    points: tuple[int, int]
+    length_ratio: float
+    flags: FrameFlag
+    threshold: float = math.nan
+    centerline: NDArray[np.float64] | None = None
+    arclength: NDArray[np.float64] | None = None
+    outline: NDArray[np.float64] | None = None
+
+    @property
+    def ok(self) -> bool:
+        """Whether both curvatures were measured."""
+        return bool(np.all(np.isfinite(self.q)))
+
+
+def failed_measurement(flags: FrameFlag, threshold: float = math.nan) -> FrameMeasurement:
+    nan2 = np.full(2, math.nan)
+    return FrameMeasurement(nan2, nan2.copy(), (0, 0), math.nan, flags, threshold)
+
+
+def measure_frame(
+    frame: NDArray,
+    calibration: Calibration,
+    settings: ExtractionSettings | None = None,
+    *,
+    keep_geometry: bool = False,
+) -> FrameMeasurement:
+    """Measure ``(q1, q2)`` in one frame; never raises for what the frame shows.
+
+    Parameters
+    ----------
+    frame : ndarray
+        Grey (H, W) or BGR (H, W, 3) image.
+    calibration : Calibration
+        Scale, base pose, lengths, diameter, optional ROI.
+    settings : ExtractionSettings, optional
+        Tuning; defaults when omitted.
+    keep_geometry : bool
+        Keep the outline and centerline (for overlays).
+
+    Returns
+    -------
+    FrameMeasurement
+    """
+    settings = settings or ExtractionSettings()
+    frame = np.asarray(frame)
+    if frame.ndim not in (2, 3) or frame.shape[0] < 8 or frame.shape[1] < 8:
+        return failed_measurement(FrameFlag.NO_CONTOUR)
+    gray = gray_image(frame)
+    offset = np.zeros(2)
+    if calibration.roi is not None:
+        x, y, w, h = calibration.roi
+        gray = gray[y : y + h, x : x + w]
+        offset = np.array([x, y], dtype=float)
+        if gray.shape[0] < 8 or gray.shape[1] < 8:
+            return failed_measurement(FrameFlag.NO_CONTOUR)
+    mask, level = dark_mask(gray, settings)
+    if mask is None:
+        return failed_measurement(FrameFlag.LOW_CONTRAST, level)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return failed_measurement(FrameFlag.NO_CONTOUR, level)
+    largest = max(contours, key=cv2.contourArea)
+    if largest.shape[0] < 16:
+        return failed_measurement(FrameFlag.NO_CONTOUR, level)
+    raw = largest[:, 0, :].astype(float)
+    height, width = gray.shape
+    touches = (
+        (raw[:, 0] <= 0) | (raw[:, 1] <= 0) | (raw[:, 0] >= width - 1) | (raw[:, 1] >= height - 1)
+    )
+    crop, crop_offset = smoothed_crop(gray, raw, settings)
+    outline, contrast = refine_outline(raw - crop_offset, crop, level, settings)
+    if contrast < settings.min_contrast:
+        return failed_measurement(FrameFlag.LOW_CONTRAST, level)
+    outline += crop_offset + offset
+
+    scale = calibration.scale
+    radius_px = 0.5 * calibration.diameter * scale
+    model = calibration.to_model(outline)
+    holder = (
+        calibration.holder_halfwidth
+        if calibration.holder_halfwidth is not None
+        else calibration.diameter
+    )
+    # Cut the holder away: the outline behind the base line (plus a margin where the outline
+    # turns into the holder) and within the holder zone's half-width.
+    margin = settings.base_margin + 3.0 * settings.contour_smoothing / scale
+    behind = (model[:, 1] < margin) & (np.abs(model[:, 0]) <= holder + margin)
+    chain_index = longest_run(np.arange(outline.shape[0], dtype=float)[:, None], ~behind)
+    if chain_index is None:
+        return failed_measurement(FrameFlag.OFF_BASE, level)
+    index = chain_index[:, 0].astype(int)
+    chain = outline[index]
+    if chain.shape[0] < 16:
+        return failed_measurement(FrameFlag.OFF_BASE, level)
+    # Both ends of the chain must sit at the base, one on each side of it.
+    ends = model[index[[0, -1]]]
+    near = np.abs(ends[:, 1]) < margin + 4.0 / scale + 0.25 * calibration.diameter
+    sides = np.abs(np.abs(ends[:, 0]) - 0.5 * calibration.diameter) < 0.35 * calibration.diameter
+    if not (near.all() and sides.all() and ends[0, 0] * ends[1, 0] < 0):
+        return failed_measurement(FrameFlag.OFF_BASE, level)
+    if touches[index].any():
+        return failed_measurement(FrameFlag.BORDER, level)
+
+    # The tip: where the outline turns by half a turn within one tip cap's length (pi r for a
+    # round tip; a flat one turns by pi over 2 r). Over the same length an edge turns by
+    # pi q r / (1 - q r), less than the cap while q r < 0.5, i.e. while the bending radius is
+    # more than the cilium's diameter (the default cilium reaches q r = 0.32 at 110 degrees on
+    # its base segment). A peak below 0.6 pi means no tip.
+    chain_length = cumulative_length(chain)
+    total = float(chain_length[-1])
+    step = np.gradient(chain, axis=0)
+    heading = np.unwrap(np.arctan2(step[:, 1], step[:, 0]))
+    orientation = math.copysign(1.0, heading[-1] - heading[0])
+    window = math.pi * radius_px
+    grid = np.arange(window / 2.0, total - window / 2.0, 1.0)
+    if grid.size < 3:
+        return failed_measurement(FrameFlag.NO_TIP, level)
+    turning = orientation * (
+        np.interp(grid + window / 2.0, chain_length, heading)
+        - np.interp(grid - window / 2.0, chain_length, heading)
+    )
+    peak = float(turning.max())
+    if peak < 0.6 * math.pi:
+        return failed_measurement(FrameFlag.NO_TIP, level)
+    # Centre of the top of the peak (a flat tip gives a plateau): the run of near-peak values
+    # around the maximum.
+    top = turning >= peak - 0.05 * math.pi
+    best = int(np.argmax(turning))
+    low = best - int(np.argmin(top[best::-1])) + 1 if not top[: best + 1].all() else 0
+    high = best + int(np.argmin(top[best:])) - 1 if not top[best:].all() else top.size - 1
+    tip_length = float(0.5 * (grid[low] + grid[high]))
+    split = int(np.searchsorted(chain_length, tip_length))
+    split = min(max(split, 2), chain.shape[0] - 3)
+
+    # The two edges, both from the base; pair each with the other.
+    edge_a, length_a = chain[: split + 1], chain_length[: split + 1]
+    edge_b = chain[split:][::-1]
+    length_b = total - chain_length[split:][::-1]
+    # Every other point of each edge is paired with the other edge: as many centerline points
+    # as one edge has, spread evenly over both (the outer edge is the longer).
+    mid_ab, s_ab, width_ab = pair_edges(edge_a[::2], length_a[::2], edge_b, length_b)
+    mid_ba, s_ba, width_ba = pair_edges(edge_b[::2], length_b[::2], edge_a, length_a)
+    centre = np.concatenate([mid_ab, mid_ba])
+    s_px = np.concatenate([s_ab, s_ba])
+    widths = np.concatenate([width_ab, width_ba])
+    order = np.argsort(s_px, kind="stable")
+    centre, s_px, widths = centre[order], s_px[order], widths[order]
+
+    # Outline length = 2 (L1 + L2) + cap; the measured half-width gives the cap.
+    half_width = 0.5 * float(np.median(widths))
+    cap = math.pi * half_width if calibration.tip == "round" else 2.0 * half_width
+    measured = 0.5 * (total - cap)
+    # The chain starts `margin` above the base line on both edges: add it back.
+    measured_length = measured / scale + margin
+    length_ratio = measured_length / calibration.total_length
+    # Arclengths rescaled to the calibrated length: what remains of the outline's pixel-step
+    # excess cancels, and the split lands at L1 of the cilium as measured.
+    s = (s_px / scale + margin) / length_ratio
+    flags = FrameFlag.OK
+    if abs(length_ratio - 1.0) > settings.length_tolerance:
+        flags |= FrameFlag.LENGTH
+
+    tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
+    xy = calibration.to_model(centre)
+    q, rms, counts = fit_segments(xy, s, calibration.lengths, settings, tip_margin=tip_margin)
+    if counts[0] < settings.min_points or counts[1] < settings.min_points:
+        flags |= FrameFlag.FEW_POINTS
+    elif not flags & FATAL:
+        limit = (
+            0.05 * calibration.diameter if settings.max_residual is None else settings.max_residual
+        )
+        if not np.all(np.isfinite(q)) or np.any(rms > limit):
+            flags |= FrameFlag.POOR_FIT
+    if flags & (FATAL | FrameFlag.FEW_POINTS | FrameFlag.POOR_FIT):
+        q[:] = math.nan
+    return FrameMeasurement(
+        q=q,
+        rms=rms,
+        points=counts,
+        length_ratio=float(length_ratio),
+        flags=flags,
+        threshold=level,
+        centerline=centre if keep_geometry else None,
+        arclength=s if keep_geometry else None,
+        outline=chain if keep_geometry else None,
+    )

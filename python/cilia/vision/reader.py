@@ -1,0 +1,100 @@
+"""Reading video files frame by frame (PyAV), remembering why decoding stopped."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class VideoFrames:
+    """Grey frames of a video file via PyAV, remembering why decoding stopped."""
+
+    def __init__(self, path: Path) -> None:
+        import av  # imported here: only reading files needs PyAV
+
+        self._av = av
+        if not path.is_file():
+            raise ValueError(f"video {str(path)!r} is not a file")
+        try:
+            self.container = av.open(str(path))
+        except (av.error.FFmpegError, OSError, UnicodeDecodeError) as error:
+            raise ValueError(f"cannot open video {str(path)!r}: {error}") from error
+        if not self.container.streams.video:
+            self.container.close()
+            raise ValueError(f"{str(path)!r} has no video stream")
+        self.stream = self.container.streams.video[0]
+        self.stream.thread_type = "AUTO"
+        rate = self.stream.average_rate or self.stream.guessed_rate
+        self.fps = float(rate) if rate else math.nan
+        self.expected = int(self.stream.frames) or None
+        # Frames that may be missing without calling the file truncated.
+        self.slack = 0
+        if self.expected is None and self.container.duration and math.isfinite(self.fps):
+            # Matroska and others announce a duration, not a frame count: allow a frame of
+            # rounding.
+            self.expected = round(self.container.duration / 1e6 * self.fps) or None
+            self.slack = 1
+        self.fault: str | None = None
+        self.decoded = 0
+        start = self.stream.start_time
+        self.start = float(start * self.stream.time_base) if start is not None else 0.0
+
+    def __iter__(self) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
+        av = self._av
+        iterator = self.container.decode(self.stream)
+        previous: int | None = None
+        while True:
+            try:
+                frame = next(iterator)
+            except StopIteration:
+                break
+            except (av.error.FFmpegError, OSError, ValueError) as error:
+                self.fault = f"decoding failed after {self.decoded} frames: {error}"
+                break
+            # The frame number follows the timestamp, so that frames a damaged file loses leave a
+            # gap instead of shifting every later row.
+            index = self.decoded if previous is None else previous + 1
+            if frame.time is not None:
+                time = float(frame.time)
+                if math.isfinite(self.fps):
+                    index = max(index, round((time - self.start) * self.fps))
+            else:
+                time = index / self.fps
+            previous = index
+            self.decoded += 1
+            yield index, time, luma(frame)
+        if (
+            self.fault is None
+            and self.expected is not None
+            and self.decoded < self.expected - self.slack
+        ):
+            self.fault = (
+                f"the file ends after {self.decoded} frames but its header announces "
+                f"{self.expected} (truncated?)"
+            )
+
+    def close(self) -> None:
+        self.container.close()
+
+
+def luma(frame) -> NDArray[np.uint8]:
+    """The grey image of a PyAV frame: its luma plane when it has one (no conversion)."""
+    name = frame.format.name
+    if name in (
+        "gray",
+        "yuv420p",
+        "yuvj420p",
+        "yuv422p",
+        "yuvj422p",
+        "yuv444p",
+        "yuvj444p",
+        "nv12",
+    ):
+        plane = frame.planes[0]
+        data = np.frombuffer(plane, dtype=np.uint8).reshape(frame.height, plane.line_size)
+        return data[:, : frame.width]
+    return frame.to_ndarray(format="gray")

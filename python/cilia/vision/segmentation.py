@@ -1,0 +1,111 @@
+"""Segmentation: the dark cilium's pixels and its sub-pixel outline."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter1d
+
+from cilia.vision.settings import ExtractionSettings
+
+
+def gray_image(frame: NDArray) -> NDArray[np.uint8]:
+    if frame.ndim == 3:
+        frame = cv2.cvtColor(
+            frame, cv2.COLOR_BGR2GRAY if frame.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        )
+    if frame.dtype != np.uint8:
+        frame = np.clip(frame, 0, 255).astype(np.uint8)
+    return frame
+
+
+def dark_mask(
+    gray: NDArray[np.uint8], settings: ExtractionSettings
+) -> tuple[NDArray[np.uint8] | None, float]:
+    """Mask of dark pixels and the threshold; no mask if the frame is uniform.
+
+    The threshold works on the raw frame: its pixel outline is only a starting point that
+    :func:`refine_outline` moves to the sub-pixel edge on a smoothed copy of the cilium's
+    neighbourhood (smoothing the whole frame would cost more than the rest of the frame).
+    """
+    if settings.threshold is None:
+        level, mask = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    else:
+        level, mask = cv2.threshold(gray, settings.threshold, 255, cv2.THRESH_BINARY_INV)
+    count = cv2.countNonZero(mask)
+    # A uniform frame (all black, all white) leaves one class empty.
+    if count == 0 or count == mask.size:
+        return None, float(level)
+    return mask, float(level)
+
+
+def smoothed_crop(
+    gray: NDArray[np.uint8], raw: NDArray[np.float64], settings: ExtractionSettings
+) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+    """The frame around an outline, Gaussian-smoothed, and the crop's (u, v) offset."""
+    margin = 8 + math.ceil(3 * settings.presmooth)
+    height, width = gray.shape
+    low = np.maximum(np.floor(raw.min(axis=0)).astype(int) - margin, 0)
+    high = np.minimum(np.ceil(raw.max(axis=0)).astype(int) + margin + 1, [width, height])
+    crop = gray[low[1] : high[1], low[0] : high[0]]
+    if settings.presmooth > 0.0:
+        # A kernel of +-2 sigma (OpenCV's default for 8-bit images is +-3 sigma, twice the cost
+        # for weights below 14 % of the peak).
+        size = 2 * math.ceil(2.0 * settings.presmooth) + 1
+        crop = cv2.GaussianBlur(crop, (size, size), settings.presmooth)
+    return crop, low.astype(float)
+
+
+# Offsets (px) along the outward normal where the grey image is sampled to place an edge point
+# at sub-pixel precision.
+_EDGE_OFFSETS = np.arange(-3.0, 3.01, 0.5, dtype=np.float32)
+
+
+def refine_outline(
+    raw: NDArray[np.float64], gray: NDArray[np.uint8], level: float, settings: ExtractionSettings
+) -> tuple[NDArray[np.float64], float]:
+    """Move each outline pixel to where the grey level crosses the threshold (sub-pixel).
+
+    A binary outline is quantised to whole pixels: on a nearly straight edge it is a staircase
+    with long treads, a lateral error of up to half a pixel that repeats from frame to frame,
+    which the arc fits (DESIGN.md §8) read as curvature: a bias on the straight frames. The
+    grey level along the edge normal crosses the threshold between pixels; linear
+    interpolation finds where.
+
+    Returns the refined outline and the edge contrast: the median grey level 3 px outside the
+    outline minus 3 px inside.
+    """
+    smooth = max(settings.contour_smoothing, 0.0)
+    outline = gaussian_filter1d(raw, smooth, axis=0, mode="wrap") if smooth > 0 else raw.copy()
+    # Normals from a more strongly smoothed outline: their noise times the offset is position
+    # noise.
+    tangent = np.gradient(gaussian_filter1d(raw, max(3.0, smooth), axis=0, mode="wrap"), axis=0)
+    tangent /= np.maximum(np.hypot(tangent[:, 0], tangent[:, 1]), 1e-12)[:, None]
+    # OpenCV's shoelace area is positive for a counter-clockwise traversal in (u, v) treated as
+    # (x, y); the outward normal is then the tangent turned clockwise.
+    area = 0.5 * float(
+        np.sum(raw[:, 0] * np.roll(raw[:, 1], -1) - np.roll(raw[:, 0], -1) * raw[:, 1])
+    )
+    normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1) * (1.0 if area > 0 else -1.0)
+    map_u = (outline[:, 0:1] + normal[:, 0:1] * _EDGE_OFFSETS).astype(np.float32)
+    map_v = (outline[:, 1:2] + normal[:, 1:2] * _EDGE_OFFSETS).astype(np.float32)
+    samples = cv2.remap(
+        gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    ).astype(np.float32)
+    # Dark inside, bright outside: the crossing nearest the pixel outline wins.
+    threshold = np.float32(level + 0.5)
+    crossing = (samples[:, :-1] <= threshold) & (samples[:, 1:] > threshold)
+    centre = (len(_EDGE_OFFSETS) - 2) / 2.0
+    rank = np.where(crossing, np.abs(np.arange(len(_EDGE_OFFSETS) - 1) - centre), np.inf)
+    k = np.argmin(rank, axis=1)
+    found = np.isfinite(rank[np.arange(k.size), k])
+    before = samples[np.arange(k.size), k]
+    after = samples[np.arange(k.size), k + 1]
+    fraction = (threshold - before) / np.maximum(after - before, 1e-6)
+    shift = _EDGE_OFFSETS[k] + fraction * (_EDGE_OFFSETS[1] - _EDGE_OFFSETS[0])
+    shift = np.where(found, shift, 0.0)
+    contrast = float(np.median(samples[:, -1]) - np.median(samples[:, 0]))
+    return outline + normal * shift[:, None], contrast

@@ -1,0 +1,90 @@
+"""Tuning of the per-frame measurement."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ExtractionSettings:
+    """Tuning of the per-frame measurement; the defaults suit 20-60 px wide cilia.
+
+    Parameters
+    ----------
+    threshold : int or None
+        Fixed grey-level threshold in [0, 255] (pixels at or below it are the cilium); ``None``
+        for Otsu's per frame.
+    presmooth : float
+        Gaussian blur (px) of the cilium's neighbourhood where sub-pixel edges are found, >= 0;
+        0 disables.
+    contour_smoothing : float
+        Gaussian smoothing of the outline along its length (px), >= 0.
+    min_contrast : float
+        Least grey-level difference between background and cilium across the outline (3 px
+        outside minus 3 px inside, medians), >= 0.
+    method : {"pose", "hyper"}
+        ``"pose"``: curvature alone, base pose known (default); ``"hyper"``: free circle fit.
+    junction_gap : float
+        Centerline within this arclength (m) of the segment junction is used by neither fit
+        (the split is uncertain by a few pixels), >= 0.
+    base_margin : float
+        Centerline within this arclength (m) of the base is not used (the outline bends into
+        the holder there), >= 0.
+    tip_margin : float or None
+        Centerline within this arclength (m) of the tip is not used (paired edges end at the
+        tip); ``None``: half a diameter.
+    max_residual : float or None
+        Largest RMS distance (m) of a segment's centerline to its arc; ``None``: 5 % of the
+        diameter.
+    length_tolerance : float
+        Largest relative mismatch of the measured and calibrated centerline length, in (0, 1).
+    min_points : int
+        Least centerline points per segment, >= 3.
+    joint : bool
+        With ``method="pose"``: refine both curvatures together after the sequential fit
+        (Gauss-Newton on the same residuals). On rendered PCC cilia the two agree to 0.1 1/m;
+        the joint fit spreads local errors of a real, not quite PCC, cilium over both segments
+        instead of handing them from segment 1 to segment 2.
+    """
+
+    threshold: int | None = None
+    presmooth: float = 1.0
+    contour_smoothing: float = 1.5
+    min_contrast: float = 25.0
+    method: str = "pose"
+    junction_gap: float = 0.1e-3
+    base_margin: float = 0.1e-3
+    tip_margin: float | None = None
+    max_residual: float | None = None
+    length_tolerance: float = 0.1
+    min_points: int = 8
+    joint: bool = False
+
+    def __post_init__(self) -> None:
+        if self.threshold is not None and (
+            int(self.threshold) != self.threshold or not 0 <= self.threshold <= 255
+        ):
+            raise ValueError(
+                f"threshold must be None or an integer in [0, 255], got {self.threshold!r}"
+            )
+        for name in (
+            "presmooth",
+            "contour_smoothing",
+            "min_contrast",
+            "junction_gap",
+            "base_margin",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.method not in ("pose", "hyper"):
+            raise ValueError(f"method must be 'pose' or 'hyper', got {self.method!r}")
+        for name in ("tip_margin", "max_residual"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be None or finite and >= 0 (m), got {value!r}")
+        if not (0.0 < self.length_tolerance < 1.0):
+            raise ValueError(f"length_tolerance must be in (0, 1), got {self.length_tolerance!r}")
+        if int(self.min_points) != self.min_points or self.min_points < 3:
+            raise ValueError(f"min_points must be an integer >= 3, got {self.min_points!r}")
