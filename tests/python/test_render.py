@@ -212,3 +212,403 @@ def test_render_video_rejects_bad_arguments(tmp_path):
         render.render_video(tmp_path / "x.gif", np.zeros((3, 2)))
     with pytest.raises(ValueError, match="schedule is required"):
         render.render_video(tmp_path / "x.mp4", np.zeros((3, 2)), audio="wav")
+
+
+# ---------------------------------------------------------------------------------------------
+# Scene conditions of a real rig: substrate, particles, drift, vignette, perspective
+
+
+def _face_row(scene, u, tilt_deg):
+    # Upright, unmirrored scene: model +x is +u, model +y is -v; the face line through the base
+    # centre rises toward +u for a positive tilt.
+    u0, v0 = scene.base_px
+    return v0 - math.tan(math.radians(tilt_deg)) * (u - u0)
+
+
+def _away_from(mask, distance):
+    # Pixels farther than `distance` px from every nonzero pixel of `mask`.
+    import cv2
+
+    near = cv2.dilate((mask > 0).astype(np.uint8), np.ones((2 * distance + 1,) * 2, np.uint8))
+    return near == 0
+
+
+@pytest.mark.parametrize("level", [20.0, 120.0, 240.0])
+def test_substrate_fills_the_half_plane_behind_the_tilted_face(level):
+    # Darker than the cilium, between cilium and backlight, brighter than the backlight.
+    tilt = 12.0
+    scene = render.Scene(substrate=level, substrate_tilt=tilt, vignette=0.0, gradient=0.0)
+    q = [300.0, 150.0]
+    image = scene.image(q, np.random.default_rng(2)).astype(float)
+    height, width = image.shape
+    v, u = np.mgrid[0:height, 0:width]
+    # Signed distance below the face line (px), along the line's normal.
+    below = (v - _face_row(scene, u, tilt)) * math.cos(math.radians(tilt))
+    free = _away_from(scene.coverage(q), 12)
+    behind, ahead = free & (below > 5.0), free & (below < -5.0)
+    assert behind.sum() > 20000
+    assert ahead.sum() > 20000
+    assert image[behind].mean() == pytest.approx(level, abs=0.3)
+    assert image[behind].std() == pytest.approx(4.0, rel=0.15)
+    assert image[ahead].mean() == pytest.approx(205.0, abs=0.3)
+    # The holder stands in front of the substrate at the foreground grey.
+    u0, v0 = scene.base_px
+    depth = scene.holder[1] * scene.scale
+    assert image[round(v0 + depth / 2), round(u0)] == pytest.approx(40.0, abs=15.0)
+
+
+def test_substrate_edge_has_exact_area_coverage():
+    # Without blur and noise, each column's substrate coverage sums to the length of the column
+    # below the face line: (height - 0.5) - v_face(u), to the grey levels' rounding.
+    tilt = -7.5
+    scene = render.Scene(
+        substrate=60.0, substrate_tilt=tilt, vignette=0.0, gradient=0.0, noise=0.0, blur=0.0
+    )
+    image = scene.image([np.nan, np.nan]).astype(float)
+    height = image.shape[0]
+    for u in (20, 100, 530, 610):
+        covered = ((205.0 - image[:, u]) / (205.0 - 60.0)).sum()
+        assert covered == pytest.approx((height - 0.5) - _face_row(scene, u, tilt), abs=0.02)
+    # The half-plane is the substrate side of the face: darker pixels are below the line.
+    v = np.arange(height)
+    for u in (20, 610):
+        assert np.all(image[v > _face_row(scene, u, tilt) + 1.0, u] == 60.0)
+        assert np.all(image[v < _face_row(scene, u, tilt) - 1.0, u] == 205.0)
+
+
+def test_particles_move_with_their_velocity_and_are_reproducible():
+    scene = render.Scene(particles=24, noise=0.0, vignette=0.0, gradient=0.0, holder=None)
+    none = [np.nan, np.nan]
+    times = (0.0, 0.08)
+    images = [scene.image(none, time=t, particle_seed=3).astype(float) for t in times]
+    states = [scene.particle_states(t, seed=3) for t in times]
+    assert states[0].shape == (24, 6)
+    assert np.array_equal(states[0][:, 2:], states[1][:, 2:])
+    radius, bubble = states[0][:, 4], states[0][:, 5]
+    assert np.all((radius >= 1.5) & (radius <= 5.0))
+    assert bubble.sum() == 8
+    # Isolated discs well inside the frame at both times: the darkness centroid is the
+    # particle's position, and it moves by velocity * dt (2-6 px here).
+    tracked = 0
+    for i in np.flatnonzero(bubble == 0):
+        centres = [s[i, :2] for s in states]
+        others = [np.delete(s[:, :2], i, axis=0) for s in states]
+        if any(np.min(np.hypot(*(o - c).T)) < 20.0 for o, c in zip(others, centres, strict=True)):
+            continue
+        if any(np.any(c < 10.0) or c[0] > 630.0 or c[1] > 470.0 for c in centres):
+            continue
+        measured = []
+        for image, (cu, cv) in zip(images, centres, strict=True):
+            u0, v0 = round(cu) - 8, round(cv) - 8
+            darkness = 205.0 - image[v0 : v0 + 17, u0 : u0 + 17]
+            vv, uu = np.mgrid[v0 : v0 + 17, u0 : u0 + 17]
+            measured.append(
+                [(darkness * uu).sum() / darkness.sum(), (darkness * vv).sum() / darkness.sum()]
+            )
+            assert darkness.max() > 40.0
+        assert measured[0] == pytest.approx(centres[0], abs=0.1)
+        step = np.subtract(measured[1], measured[0])
+        assert step == pytest.approx(states[0][i, 2:4] * 0.08, abs=0.1)
+        assert 1.5 < np.hypot(*step) < 7.0
+        tracked += 1
+    assert tracked >= 3
+    # Bubbles: a bright centre in a dark rim.
+    for i in np.flatnonzero((bubble == 1) & (radius > 3.0)):
+        cu, cv = states[0][i, :2]
+        if 8 < cu < 632 and 8 < cv < 472:
+            window = images[0][round(cv) - 6 : round(cv) + 7, round(cu) - 6 : round(cu) + 7]
+            assert window.min() < 205.0 - 30.0
+            assert images[0][round(cv), round(cu)] > 205.0 + 5.0
+    # Reproducible for a seed, different for another.
+    again = scene.image(none, time=0.08, particle_seed=3)
+    assert np.array_equal(again, images[1].astype(np.uint8))
+    assert not np.array_equal(scene.image(none, time=0.08, particle_seed=4), again)
+    # Nothing but backlight without particles.
+    plain = render.Scene(noise=0.0, vignette=0.0, gradient=0.0, holder=None).image(none)
+    assert np.all(plain == 205)
+
+
+def test_particles_pass_behind_the_cilium():
+    # A particle's darkness never shows through the cilium: inside the silhouette the frame
+    # with particles equals the one without.
+    q = [300.0, 150.0]
+    kwargs = dict(noise=0.0, blur=0.0, vignette=0.0, gradient=0.0)
+    with_particles = render.Scene(particles=400, **kwargs)
+    inside = with_particles.coverage(q) == 255
+    states = with_particles.particle_states(0.5)
+    u, v = np.rint(states[:, :2]).astype(int).T
+    keep = (u >= 0) & (u < 640) & (v >= 0) & (v < 480)
+    assert inside[v[keep], u[keep]].sum() >= 3  # some particles are behind the cilium
+    image = with_particles.image(q, time=0.5)
+    assert np.array_equal(image[inside], render.Scene(**kwargs).image(q)[inside])
+    assert np.count_nonzero(image[~inside] != render.Scene(**kwargs).image(q)[~inside]) > 1000
+
+
+@pytest.mark.parametrize("substrate", [None, 100.0])
+def test_drift_scales_backlight_and_substrate(substrate):
+    scene = render.Scene(
+        drift=0.2, drift_period=4.0, substrate=substrate, noise=0.0, vignette=0.0, gradient=0.0
+    )
+    none = [np.nan, np.nan]
+    for time, factor in ((0.0, 1.0), (1.0, 1.2), (3.0, 0.8), (5.0, 1.2)):
+        image = scene.image(none, time=time).astype(float)
+        assert image[:100, :].mean() == pytest.approx(205.0 * factor, abs=0.5)
+        if substrate is not None:
+            assert image[-60:, :].mean() == pytest.approx(100.0 * factor, abs=0.5)
+
+
+def test_strong_vignette_renders_sensibly():
+    scene = render.Scene(vignette=0.6, gradient=0.0, noise=0.0)
+    q = [400.0, 200.0]
+    image = scene.image(q).astype(float)
+    # Corners at 40 % of the backlight, the centre at the full level; the cilium stays darker
+    # than the darkest backlight, and nothing clips.
+    assert image[0, 0] == pytest.approx(0.4 * 205.0, abs=1.0)
+    assert image[240, 320] == pytest.approx(205.0, abs=0.5)
+    free = _away_from(scene.coverage(q), 3)
+    assert image[free].min() > 40.0 + 35.0
+    assert image.min() >= 39.0
+    assert image.max() <= 205.5
+
+
+def test_perspective_fixes_the_centre_and_shrinks_the_far_side():
+    for axis, index in (("u", 0), ("v", 1)):
+        matrix = np.reshape(render.perspective(6.0, axis, size=(640, 480)), (3, 3))
+        assert matrix[2, 2] == 1.0
+
+        def rectify(uv, matrix=matrix):
+            mapped = np.append(uv, 1.0) @ matrix.T
+            return mapped[:2] / mapped[2]
+
+        centre = np.array([319.5, 239.5])
+        assert rectify(centre) == pytest.approx(centre, abs=1e-9)
+        step = np.zeros(2)
+        step[index] = 100.0
+        # A camera-image span on the far (+) side covers more of the plane than on the near side.
+        far = np.linalg.norm(rectify(centre + step) - centre)
+        near = np.linalg.norm(rectify(centre - step) - centre)
+        # A pinhole at distance f = 640 px: camera x = X cos(t) / (1 + X sin(t) / f).
+        t = math.radians(6.0)
+        assert far == pytest.approx(100.0 / (math.cos(t) - 100.0 * math.sin(t) / 640.0))
+        assert near == pytest.approx(100.0 / (math.cos(t) + 100.0 * math.sin(t) / 640.0))
+    assert render.perspective(0.0) == tuple(np.eye(3).ravel())
+
+
+@pytest.mark.parametrize(("tilt", "axis"), [(8.0, "u"), (-6.0, "v")])
+def test_homography_puts_the_ground_truth_on_the_silhouette_centre(tilt, axis):
+    from scipy import ndimage
+
+    homography = render.perspective(tilt, axis)
+    scene = render.Scene(homography=homography, noise=0.0, vignette=0.0, gradient=0.0)
+    calibration = scene.calibration()
+    assert calibration.homography == pytest.approx(homography)
+    q = np.array([300.0, 150.0])
+    image = scene.image(q).astype(float)
+    total = sum(LENGTHS)
+    s = np.array([0.5e-3, 1.5e-3, 2.5e-3, 4e-3, 6e-3, 7.5e-3, total])
+    centre = pcc.points(s, q, LENGTHS)
+    phi = pcc.tangent_angle(s, q, LENGTHS)
+    normal = np.stack([np.cos(phi), -np.sin(phi)], axis=-1)
+    points = calibration.to_image(centre)
+    # The camera image's normal to the silhouette is the image of the model normal.
+    across = calibration.to_image(centre + 1e-5 * normal) - points
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    offsets = np.arange(-30.0, 30.0, 0.02)
+    shifted = 0.0
+    for point, direction, rectified in zip(points, across, scene.to_rectified(centre), strict=True):
+        path = point + offsets[:, None] * direction
+        profile = ndimage.map_coordinates(image, [path[:, 1], path[:, 0]], order=1)
+        dark = offsets[profile < (205.0 + 40.0) / 2.0]
+        middle = (dark.min() + dark.max()) / 2.0
+        assert abs(middle) < 0.15
+        assert dark.max() - dark.min() == pytest.approx(36.0, rel=0.1)
+        shifted = max(shifted, np.linalg.norm(rectified - point))
+    # The warp moved the cilium by pixels: the test would see a missing warp.
+    assert shifted > 1.5
+
+
+def test_chessboard_corners_are_found_where_rendered_with_and_without_perspective():
+    import cv2
+
+    for homography in (None, render.perspective(6.0, "u"), render.perspective(-5.0, "v")):
+        scene = render.Scene(homography=homography, noise=1.0)
+        image = scene.target_image((9, 6), rng=np.random.default_rng(0))
+        truth = scene.target_corners((9, 6))
+        assert truth.shape == (54, 2)
+        found, corners = cv2.findChessboardCorners(image, (9, 6))
+        assert found
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+        corners = cv2.cornerSubPix(image, corners.reshape(-1, 1, 2), (7, 7), (-1, -1), criteria)
+        error = np.linalg.norm(corners.reshape(-1, 2) - truth, axis=1)
+        assert error.max() < 0.1
+    # A given square side (m): 8 x 5 squares of 1 mm fit in 640 x 480 px at 36 px/mm.
+    scene = render.Scene(noise=1.0)
+    image = scene.target_image((7, 4), square=1e-3, rng=np.random.default_rng(1))
+    truth = scene.target_corners((7, 4), square=1e-3)
+    assert np.diff(truth[:2, 0])[0] == pytest.approx(36.0)
+    found, corners = cv2.findChessboardCorners(image, (7, 4))
+    assert found
+    corners = cv2.cornerSubPix(image, corners.reshape(-1, 1, 2), (7, 7), (-1, -1), criteria)
+    assert np.abs(corners.reshape(-1, 2) - truth).max() < 0.1
+
+
+# ---------------------------------------------------------------------------------------------
+# Motion blur
+
+
+def _read_frames(path):
+    with av.open(str(path)) as container:
+        return [f.to_ndarray(format="gray") for f in container.decode(video=0)]
+
+
+def test_motion_blur_is_the_mean_of_subframe_coverages(tmp_path):
+    import cv2
+
+    schedule = cilia.Trapezoid(delay=0.1)
+    fps, exposure, subframes = 25.0, 0.03, 6
+
+    def trajectory(t):
+        return render.realistic_trajectory(t, schedule)
+
+    times = np.arange(4, 12) / fps  # the fast rise of the bend
+    scene = render.Scene(noise=0.0)
+    q = trajectory(np.concatenate([[0.0], times]))[1:]
+    # Frames at `times`: render from 0 and keep the ones on the rise.
+    full_q = trajectory(np.arange(12) / fps)
+    result = render.render_video(
+        tmp_path / "blur.mkv",
+        full_q,
+        fps=fps,
+        scene=scene,
+        exposure=exposure,
+        trajectory=trajectory,
+        subframes=subframes,
+    )
+    assert result.exposure == exposure
+    frames = _read_frames(result.path)[4:]
+    light = scene.lighting()
+    offsets = exposure * ((np.arange(subframes) + 0.5) / subframes - 0.5)
+    moved = 0.0
+    for frame, time, row in zip(frames, times, q, strict=True):
+        sub_q = trajectory(time + offsets)
+        coverage = np.mean([scene.coverage(r).astype(np.float32) for r in sub_q], axis=0) / 255
+        alpha = cv2.GaussianBlur(coverage.astype(np.float32), (0, 0), scene.blur)
+        expected = np.rint(np.clip(light - (light - 40.0) * alpha, 0, 255))
+        difference = np.abs(frame.astype(float) - expected)
+        assert difference.max() <= 1.0
+        assert difference.mean() < 0.01
+        moved = max(moved, np.abs(frame.astype(float) - scene.image(row).astype(float)).max())
+    assert moved > 20.0  # the blur is visible: a sharp frame differs
+
+
+def test_zero_exposure_is_the_plain_render(tmp_path):
+    scene = render.Scene(noise=0.0, particles=10, drift=0.1)
+    q = render.realistic_trajectory(np.arange(10) / 25.0 + 0.3)
+    sharp = render.render_video(tmp_path / "a.mkv", q, scene=scene, seed=5)
+    zero = render.render_video(
+        tmp_path / "b.mkv",
+        q,
+        scene=scene,
+        seed=5,
+        exposure=0.0,
+        trajectory=lambda t: render.realistic_trajectory(t + 0.3),
+    )
+    assert sharp.particle_seed == 5
+    frames = _read_frames(sharp.path)
+    for k, (a, b) in enumerate(zip(frames, _read_frames(zero.path), strict=True)):
+        assert np.array_equal(a, b)
+        # Frame k is the scene at time k / fps, particles from the render's seed.
+        assert np.array_equal(a, scene.image(q[k], time=k / 25.0, particle_seed=5))
+
+
+def test_motion_blur_of_a_layered_scene_averages_subframe_images(tmp_path):
+    scene = render.Scene(
+        noise=0.0, substrate=110.0, substrate_tilt=5.0, particles=30, particle_speed=200.0
+    )
+    fps, exposure, subframes = 25.0, 0.04, 4
+
+    def trajectory(t):
+        return render.realistic_trajectory(t + 0.3)
+
+    q = trajectory(np.arange(5) / fps)
+    result = render.render_video(
+        tmp_path / "c.mkv",
+        q,
+        fps=fps,
+        scene=scene,
+        seed=2,
+        exposure=exposure,
+        trajectory=trajectory,
+        subframes=subframes,
+    )
+    offsets = exposure * ((np.arange(subframes) + 0.5) / subframes - 0.5)
+    for k, frame in enumerate(_read_frames(result.path)):
+        sub_times = k / fps + offsets
+        # Sub-frames before t = 0 see the trajectory at 0.
+        images = [
+            scene.image(trajectory(np.array([max(t, 0.0)]))[0], time=t, particle_seed=2)
+            for t in sub_times
+        ]
+        images = np.array(images, dtype=float)
+        # Each image is rounded on its own: within one grey level of the rounded mean.
+        assert np.abs(frame - np.mean(images, axis=0)).max() <= 1.0
+        assert np.abs(frame.astype(float) - images[0]).max() > 20.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation of the new conditions
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(substrate=256.0), r"substrate must be None or a grey level in \[0, 255\]"),
+        (dict(substrate=float("nan")), r"substrate must be None or a grey level"),
+        (dict(substrate_tilt=45.0), r"substrate_tilt must be an angle in \(-45, 45\) \(deg\)"),
+        (dict(particles=-1), r"particles must be an integer >= 0"),
+        (dict(particles=2.5), r"particles must be an integer >= 0"),
+        (dict(particle_speed=-1.0), r"particle_speed must be finite and >= 0 \(px/s\)"),
+        (dict(drift=1.0), r"drift must be in \[0, 1\)"),
+        (dict(drift=-0.1), r"drift must be in \[0, 1\)"),
+        (dict(drift_period=0.0), r"drift_period must be finite and > 0 \(s\)"),
+        (dict(homography=(1.0, 0.0, 0.0)), r"homography must be None or 9 finite numbers"),
+        (dict(homography=(1.0,) * 9), "homography must be an invertible 3x3 matrix"),
+        (
+            dict(homography=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.01, 0.0, -1.0)),
+            "horizon must lie outside the image",
+        ),
+    ],
+)
+def test_scene_rejects_bad_conditions(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        render.Scene(**kwargs)
+
+
+def test_bad_motion_blur_targets_and_perspectives_are_rejected(tmp_path):
+    q = np.zeros((3, 2))
+    with pytest.raises(ValueError, match=r"exposure must be in \[0, 1 / fps\]"):
+        render.render_video(tmp_path / "x.mkv", q, exposure=0.05, trajectory=lambda t: q)
+    with pytest.raises(ValueError, match=r"exposure must be in \[0, 1 / fps\]"):
+        render.render_video(tmp_path / "x.mkv", q, exposure=-0.01)
+    with pytest.raises(ValueError, match="trajectory is required when exposure > 0"):
+        render.render_video(tmp_path / "x.mkv", q, exposure=0.01)
+    with pytest.raises(ValueError, match=r"subframes must be an integer >= 1"):
+        render.render_video(tmp_path / "x.mkv", q, subframes=0)
+    with pytest.raises(ValueError, match=r"trajectory\(times\) must return shape \(n, 2\)"):
+        render.render_video(
+            tmp_path / "x.mkv", q, exposure=0.01, trajectory=lambda t: np.zeros((2, 2))
+        )
+    assert not (tmp_path / "x.mkv").exists()
+    scene = render.Scene()
+    with pytest.raises(ValueError, match="pattern must be two integers >= 2"):
+        scene.target_image((1, 6))
+    with pytest.raises(ValueError, match=r"square must be None or finite and > 0 \(m\)"):
+        scene.target_corners((9, 6), square=0.0)
+    with pytest.raises(ValueError, match="square must let the board fit in the frame"):
+        scene.target_image((9, 6), square=2e-3)
+    with pytest.raises(ValueError, match=r"tilt_deg must be an angle in \(-45, 45\)"):
+        render.perspective(50.0)
+    with pytest.raises(ValueError, match="axis must be 'u' or 'v'"):
+        render.perspective(5.0, "w")
+    with pytest.raises(ValueError, match="time must be finite"):
+        scene.image([0.0, 0.0], time=float("inf"))

@@ -345,16 +345,21 @@ def test_sign_convention_follows_the_camera_handedness():
     assert left.q == pytest.approx(-right.q, abs=1e-6)
 
 
-def test_roi_restricts_the_analysis():
+def test_a_dark_object_elsewhere_is_not_the_cilium_and_a_roi_still_restricts():
     scene = render.Scene(size=(320, 240), scale=18e3)
     image = scene.image([300.0, 100.0], np.random.default_rng(3))
-    # A dark blob elsewhere would be the largest contour without the ROI.
+    # A dark blob larger than the cilium: the contour on the base is the cilium's, not the
+    # largest one, so no ROI is needed.
     image[5:120, 5:60] = 30
     calibration = scene.calibration()
-    assert not video.measure_frame(image, calibration).ok
-    boxed = dataclasses.replace(calibration, roi=(100, 0, 220, 240))
-    measured = video.measure_frame(image, boxed)
+    measured = video.measure_frame(image, calibration)
+    assert measured.ok
     assert measured.q == pytest.approx([300.0, 100.0], abs=6.0)
+    boxed = dataclasses.replace(calibration, roi=(100, 0, 220, 240))
+    assert video.measure_frame(image, boxed).q == pytest.approx(measured.q, abs=0.5)
+    # A ROI that cuts the cilium off: clipped, flagged.
+    clipped = dataclasses.replace(calibration, roi=(100, 100, 220, 140))
+    assert video.measure_frame(image, clipped).flags & video.FrameFlag.BORDER
 
 
 def test_estimate_calibration_errors():

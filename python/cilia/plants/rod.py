@@ -22,9 +22,10 @@ that continuum, built on PyElastica (Gazzola et al.'s Cosserat-rod simulator; in
   on spin about the rod's axis, a weak damper (200 1/s) of the shear mode about the
   transverse axes, and buoyant gravity ``(ρ_b − ρ_f) A g``.
 * **Camera.** Each step returns what a camera would: the curvatures fitted by
-  :func:`cilia.video.fit_segments` (the definition ``cilia extract`` uses, with its default
-  margins) to the centreline, sampled every 25 µm on cubic splines through the rod's nodes
-  (one per segment), and the rod's real tip.
+  :func:`cilia.video.fit_segments` (``cilia extract``'s margins, with the sequential pose fit,
+  ``ExtractionSettings(joint=False)``: the definition every rod result in the README was
+  measured with; video's default is now the joint fit) to the centreline, sampled every
+  25 µm on cubic splines through the rod's nodes (one per segment), and the rod's real tip.
 
 **Cost.** PyElastica's explicit position-Verlet needs a step below the bending and axial wave
 limits, ``dt ≈ 0.7 min(dx²/(2√(EI/ρA)), dx/√(E_w/ρ))``: 6.8 µs at the default 32 elements,
@@ -149,7 +150,8 @@ class RodCilium:
         Rod time step (s); default: 0.7 of the stability limit (times ``√inertia_scale``).
         A larger step than the limit is refused.
     settings : cilia.video.ExtractionSettings, optional
-        The curvature fit's settings (margins, method), as for video.
+        The curvature fit's settings (margins, method), as for video; default
+        ``ExtractionSettings(joint=False)`` (see the module notes).
 
     Attributes
     ----------
@@ -188,7 +190,7 @@ class RodCilium:
             raise ValueError(f"inertia_scale must be in [1, 1e4], got {inertia_scale!r}")
         self.elements = (n1, n2)
         self.inertia_scale = float(inertia_scale)
-        self.settings = settings if settings is not None else ExtractionSettings()
+        self.settings = settings if settings is not None else ExtractionSettings(joint=False)
         # Centreline samples for the fit: one per 25 µm, as a camera resolving the 1-mm
         # diameter with ~40 px would see it.
         self._samples = max(64, round(self.geometry.total_length / 25e-6) + 1)

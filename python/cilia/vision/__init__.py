@@ -29,10 +29,15 @@ Rows are streamed to a temporary CSV that is moved into place at the end; an int
 leaves what it measured in ``<output>.partial.csv``.
 
 The package has one module per concept: :mod:`~cilia.vision.calibration` (scale, base pose,
-homography; the estimate from a straight frame), :mod:`~cilia.vision.segmentation` (dark pixels,
-sub-pixel outline), :mod:`~cilia.vision.centerline` (edge pairing), :mod:`~cilia.vision.fits`
-(the arc fits), :mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.reader`
-(video files) and :mod:`~cilia.vision.extraction` (the run over a video). :mod:`cilia.video`
+homography; the estimate from a straight frame), :mod:`~cilia.vision.support` (uneven light and
+a substrate under the cilium, in that frame), :mod:`~cilia.vision.target` (homography and scale
+from a chessboard or a ruler), :mod:`~cilia.vision.region` (where in a frame
+the cilium can be: no hand-drawn ROI, substrates and holders of any width cut away),
+:mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline), :mod:`~cilia.vision.
+centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),
+:mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.refine` (the base pose refined
+across frames), :mod:`~cilia.vision.reader` (video files) and :mod:`~cilia.vision.extraction` (the
+run over a video). :mod:`cilia.video`
 re-exports the same public names.
 """
 
@@ -48,16 +53,21 @@ from cilia.vision.extraction import (
 from cilia.vision.fits import fit_arc_with_pose, fit_circle_hyper, fit_segments
 from cilia.vision.flags import FrameFlag
 from cilia.vision.measurement import FrameMeasurement, measure_frame
+from cilia.vision.refine import BaseRefinement, refine_base
 from cilia.vision.settings import ExtractionSettings
+from cilia.vision.target import TargetCalibration, calibrate_target, scale_from_points
 
 __all__ = [
     "CSV_COLUMNS",
+    "BaseRefinement",
     "Calibration",
     "ExtractionResult",
     "ExtractionSettings",
     "ExtractionSummary",
     "FrameFlag",
     "FrameMeasurement",
+    "TargetCalibration",
+    "calibrate_target",
     "estimate_calibration",
     "extract",
     "extract_frames",
@@ -66,4 +76,6 @@ __all__ = [
     "fit_segments",
     "measure_frame",
     "read_curvatures",
+    "refine_base",
+    "scale_from_points",
 ]

@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from cilia import pcc
 from cilia.vision.segmentation import dark_mask, gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
+from cilia.vision.support import find_support, flatten
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,10 @@ class Calibration:
         (the view a camera perpendicular to the cilium's plane would have), in which ``scale``,
         ``base`` and ``direction`` are given: ``[u', v', w']^T = H [u, v, 1]^T``. ``None``: the
         camera is perpendicular (``H`` is the identity).
+    face_tilt : float
+        Angle (degrees, in (-45, 45)) of the face of the holder or substrate the cilium stands
+        on, from the model's +x axis toward +y: 0 when the face is square to the base tangent.
+        Dark pixels behind the face that are connected to the base are cut away.
     """
 
     scale: float
@@ -64,6 +69,7 @@ class Calibration:
     roi: tuple[int, int, int, int] | None = None
     holder_halfwidth: float | None = None
     homography: tuple[float, ...] | None = None
+    face_tilt: float = 0.0
 
     def __post_init__(self) -> None:
         if not (
@@ -102,6 +108,10 @@ class Calibration:
             if abs(np.linalg.det(matrix.reshape(3, 3))) < 1e-12 * np.abs(matrix).max() ** 3:
                 raise ValueError("homography must be an invertible 3x3 matrix")
             object.__setattr__(self, "homography", tuple(float(v) for v in matrix.ravel()))
+        if not (math.isfinite(self.face_tilt) and -45.0 < self.face_tilt < 45.0):
+            raise ValueError(
+                f"face_tilt must be an angle in (-45, 45) degrees, got {self.face_tilt!r}"
+            )
 
     @property
     def homography_matrix(self) -> NDArray[np.float64] | None:
@@ -160,7 +170,11 @@ class Calibration:
 
     def to_model(self, uv: ArrayLike) -> NDArray[np.float64]:
         """Camera-image points ``(u, v)`` (px) to model points ``(x, y)`` (m)."""
-        d = self.rectify(uv) - np.asarray(self.base)
+        return self.rectified_to_model(self.rectify(uv))
+
+    def rectified_to_model(self, uv: ArrayLike) -> NDArray[np.float64]:
+        """Rectified-image points (px, see :meth:`rectify`) to model points ``(x, y)`` (m)."""
+        d = np.asarray(uv, dtype=float) - np.asarray(self.base)
         return np.stack([d @ self.lateral, d @ self.tangent], axis=-1) / self.scale
 
 
@@ -212,6 +226,7 @@ def estimate_calibration(
     roi: tuple[int, int, int, int] | None = None,
     settings: ExtractionSettings | None = None,
     max_bending: float = 0.05,
+    homography: Sequence[float] | None = None,
 ) -> Calibration:
     """Calibrate scale and base pose from a frame in which the cilium is straight (at rest).
 
@@ -247,6 +262,10 @@ def estimate_calibration(
         Threshold and smoothing.
     max_bending : float
         Largest bending angle (rad) of the reference frame's cilium, > 0.
+    homography : sequence of 9 float, optional
+        Camera image to rectified image (e.g. from :func:`cilia.vision.target.
+        calibrate_target`); the frame is rectified first, and ``base``, ``direction``, ``scale``
+        and ``roi`` are then in the rectified image.
 
     Returns
     -------
@@ -267,11 +286,30 @@ def estimate_calibration(
         raise ValueError(f"max_bending must be > 0 (rad), got {max_bending!r}")
     settings = settings or ExtractionSettings()
     gray = gray_image(np.asarray(frame))
+    if homography is not None:
+        matrix = Calibration(scale=1.0, base=(0.0, 0.0), homography=homography).homography_matrix
+        # dst(x) = src(H^-1 x): the rectified view of the camera's frame.
+        gray = cv2.warpPerspective(
+            gray, matrix, (gray.shape[1], gray.shape[0]), flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )  # fmt: skip
     offset = np.zeros(2)
     if roi is not None:
         x, y, w, h = roi
         gray = gray[y : y + h, x : x + w]
         offset = np.array([x, y], dtype=float)
+    # Uneven light made even, and a support wider than a holder painted out (cilia.vision.
+    # support): what follows then sees a lone cilium on a uniform backlight, with its base on
+    # the support's face.
+    raw_gray = gray
+    gray, backlight = flatten(gray)
+    support = None
+    if base is None:
+        uniform, level = dark_mask(gray, settings)
+        found = find_support(gray, level, backlight, raw_gray) if uniform is not None else None
+        if found is not None:
+            gray, support = found
+            base = tuple(support.face_point + offset)
     mask, level = dark_mask(gray, settings)
     if mask is None:
         raise ValueError("no cilium in the reference frame: it has no contrast")
@@ -401,6 +439,16 @@ def estimate_calibration(
     if direction is None:
         direction = math.degrees(math.atan2(-axis[1], axis[0]))
     holder_halfwidth = max(diameter, 0.6 * holder_width / scale) if holder_width > width else None
+    face_tilt = 0.0
+    if support is not None:
+        holder_halfwidth = max(diameter, support.half_width / scale)
+        # The face's angle from the model's +x (the lateral, 90 degrees clockwise on screen
+        # from the axis unless mirrored) toward +y.
+        lateral = np.array([-axis[1], axis[0]]) * (-1.0 if mirror else 1.0)
+        along_face = support.face_direction * math.copysign(1.0, support.face_direction @ lateral)
+        face_tilt = math.degrees(math.atan2(along_face @ axis, along_face @ lateral))
+        if not -45.0 < face_tilt < 45.0:
+            face_tilt = 0.0
     return Calibration(
         scale=float(scale),
         base=(float(base_point[0]), float(base_point[1])),
@@ -411,4 +459,6 @@ def estimate_calibration(
         tip=tip,
         roi=roi,
         holder_halfwidth=holder_halfwidth,
+        homography=None if homography is None else tuple(float(v) for v in homography),
+        face_tilt=face_tilt,
     )

@@ -19,6 +19,7 @@ from cilia.vision.calibration import Calibration, estimate_calibration
 from cilia.vision.flags import FrameFlag
 from cilia.vision.measurement import FrameMeasurement, failed_measurement, measure_frame
 from cilia.vision.reader import VideoFrames
+from cilia.vision.refine import BaseRefinement, refine_base
 from cilia.vision.settings import ExtractionSettings
 
 CSV_COLUMNS = (
@@ -33,6 +34,26 @@ CSV_COLUMNS = (
     "length_ratio",
     "flags",
 )
+
+
+FAILURE_HINTS = {
+    "LOW_CONTRAST": "no dark cilium on a bright background there; check the lighting, or give "
+    "a fixed threshold (--threshold / ExtractionSettings.threshold)",
+    "NO_CONTOUR": "nothing dark near the calibrated base; check --base and --direction",
+    "OFF_BASE": "the dark region at the base does not stand on it; check --base and "
+    "--direction, or calibrate again from a straight frame (--reference-frame)",
+    "BORDER": "the cilium reaches the edge of the image or of --roi; widen --roi or the view",
+    "NO_TIP": "no tip found; check --tip and --diameter",
+    "LENGTH": "the outline's length is not L1 + L2; check --lengths and --scale (motion blur "
+    "at long exposures also stretches it: shorten the exposure)",
+    "FEW_POINTS": "too little centreline per segment; check --lengths",
+    "POOR_FIT": "the centreline is far from two arcs (something overlaps the cilium, or it is "
+    "not piecewise constant curvature); ExtractionSettings.max_residual sets the tolerance",
+    "DECODE_ERROR": "the file is damaged or truncated from there on; rows before it are kept",
+    "ERROR": "the measurement raised; the messages follow",
+}
+"""For each :class:`FrameFlag`, the likely cause and the option that would fix it (printed by
+:class:`ExtractionSummary` and ``cilia extract``)."""
 
 
 @dataclass
@@ -59,6 +80,8 @@ class ExtractionSummary:
         Whether the run stopped on an exception or KeyboardInterrupt.
     errors : list of str
         The first ten messages of measurements that raised (rows flagged ``ERROR``).
+    refinement : BaseRefinement or None
+        The base pose refined before the run, if it was (:func:`extract` with ``refine``).
     """
 
     frames: int = 0
@@ -70,6 +93,7 @@ class ExtractionSummary:
     output: Path | None = None
     interrupted: bool = False
     errors: list[str] = field(default_factory=list)
+    refinement: BaseRefinement | None = None
 
     @property
     def failed(self) -> int:
@@ -83,12 +107,17 @@ class ExtractionSummary:
 
     def __str__(self) -> str:
         lines = [f"{self.measured}/{self.frames} frames measured, {self.failed} failed"]
-        lines += [f"  {name}: {count}" for name, count in sorted(self.failures.items())]
+        for name, count in sorted(self.failures.items()):
+            share = count / self.frames if self.frames else 0.0
+            hint = FAILURE_HINTS.get(name)
+            lines.append(f"  {name}: {count} ({share:.1%})" + (f": {hint}" if hint else ""))
         lines += [f"  error in {message}" for message in self.errors]
         if self.fault:
             lines.append(f"  stopped early: {self.fault}")
         if self.interrupted:
             lines.append("  interrupted: partial results kept")
+        if self.refinement is not None:
+            lines.append(f"  {self.refinement}")
         if self.output is not None:
             lines.append(f"  written to {self.output}")
         return "\n".join(lines)
@@ -263,9 +292,10 @@ def _run(
     fault: callable | None = None,
     fps: float = math.nan,
     expected: int | None = None,
+    refinement: BaseRefinement | None = None,
 ) -> ExtractionResult:
     rows = _Rows(output)
-    summary = ExtractionSummary(expected_frames=expected)
+    summary = ExtractionSummary(expected_frames=expected, refinement=refinement)
     bar = _Progress(progress, total, "extracting")
     started = _time.perf_counter()
     complete = False
@@ -360,6 +390,8 @@ def extract(
     direction: float | None = None,
     mirror: bool = False,
     roi: tuple[int, int, int, int] | None = None,
+    refine: bool = True,
+    refine_frames: int = 100,
     progress: bool = False,
 ) -> ExtractionResult:
     """Curvatures ``(q1, q2)`` of every frame of a video (paper Sec. II-B, DESIGN.md §8).
@@ -386,6 +418,14 @@ def extract(
         Per-frame tuning.
     reference_frame : int
         Index of the straight frame to calibrate from, >= 0.
+    refine : bool
+        Refine the base pose on the video's first ``refine_frames`` frames before the run
+        (:func:`cilia.vision.refine.refine_base`): a 1-px error of the base then adds ~0.03% of
+        the curvature ranges instead of 0.5-1.2%. Kept only if it lowers the centrelines'
+        residual; the summary says what it moved and how sure it is.
+    refine_frames : int
+        Frames to refine on (every other one is measured), >= 8; frames that bend differently
+        determine the pose best.
     progress : bool
         Draw a progress bar with the frame rate (rich).
 
@@ -400,6 +440,8 @@ def extract(
     """
     if int(reference_frame) != reference_frame or reference_frame < 0:
         raise ValueError(f"reference_frame must be an integer >= 0, got {reference_frame!r}")
+    if int(refine_frames) != refine_frames or refine_frames < 8:
+        raise ValueError(f"refine_frames must be an integer >= 8, got {refine_frames!r}")
     settings = settings or ExtractionSettings()
     reader = VideoFrames(Path(video))
     try:
@@ -427,6 +469,15 @@ def extract(
                 roi=roi,
                 settings=settings,
             )
+        refinement = None
+        if refine:
+            for item in frames:
+                buffered.append((item[0], item[1], item[2].copy()))
+                if len(buffered) >= refine_frames:
+                    break
+            calibration, refinement = _refined(
+                [image for _, _, image in buffered[::2]], calibration, settings
+            )
 
         def chained():
             yield from buffered
@@ -445,9 +496,24 @@ def extract(
             fault=lambda: reader.fault,
             fps=reader.fps,
             expected=reader.expected,
+            refinement=refinement,
         )
     finally:
         reader.close()
+
+
+def _refined(
+    images: list[NDArray], calibration: Calibration, settings: ExtractionSettings
+) -> tuple[Calibration, BaseRefinement | None]:
+    """The calibration with its base pose refined on ``images``, if that lowers the residual."""
+    sample = [measure_frame(image, calibration, settings, keep_geometry=True) for image in images]
+    try:
+        refinement = refine_base(sample, calibration, settings)
+    except ValueError:  # too few measured frames: keep the calibration as it is
+        return calibration, None
+    if not refinement.residual[1] < refinement.residual[0]:
+        return calibration, None
+    return refinement.calibration, refinement
 
 
 def read_curvatures(path: str | Path) -> ExtractionResult:

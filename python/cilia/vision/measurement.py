@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -13,7 +14,8 @@ from cilia.vision.calibration import Calibration
 from cilia.vision.centerline import cumulative_length, longest_run, pair_edges
 from cilia.vision.fits import fit_segments
 from cilia.vision.flags import FATAL, FrameFlag
-from cilia.vision.segmentation import dark_mask, gray_image, refine_outline, smoothed_crop
+from cilia.vision.region import analysis_region, otsu_level, threshold_surface
+from cilia.vision.segmentation import gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
 
 
@@ -64,6 +66,29 @@ def failed_measurement(flags: FrameFlag, threshold: float = math.nan) -> FrameMe
     return FrameMeasurement(nan2, nan2.copy(), (0, 0), math.nan, flags, threshold)
 
 
+def _contour_at(
+    contours: Sequence[NDArray[np.int32]], probe: tuple[int, int], reach: float
+) -> NDArray[np.int32] | None:
+    """The contour that contains ``probe`` (px), or else the nearest one within ``reach`` px:
+    the cilium's, whatever else is dark in view (particles, bubbles, a second object)."""
+    best, best_distance = None, -math.inf
+    point = (float(probe[0]), float(probe[1]))
+    for contour in contours:
+        if contour.shape[0] < 16:
+            continue
+        bx, by, bw, bh = cv2.boundingRect(contour)
+        if not (
+            bx - reach <= point[0] <= bx + bw + reach and by - reach <= point[1] <= by + bh + reach
+        ):
+            continue
+        distance = cv2.pointPolygonTest(contour, point, True)  # > 0 inside
+        if distance >= 0.0:
+            return contour
+        if distance > best_distance:
+            best, best_distance = contour, distance
+    return best if best is not None and best_distance >= -reach else None
+
+
 def measure_frame(
     frame: NDArray,
     calibration: Calibration,
@@ -93,36 +118,71 @@ def measure_frame(
     if frame.ndim not in (2, 3) or frame.shape[0] < 8 or frame.shape[1] < 8:
         return failed_measurement(FrameFlag.NO_CONTOUR)
     gray = gray_image(frame)
-    offset = np.zeros(2)
-    if calibration.roi is not None:
-        x, y, w, h = calibration.roi
-        gray = gray[y : y + h, x : x + w]
-        offset = np.array([x, y], dtype=float)
-        if gray.shape[0] < 8 or gray.shape[1] < 8:
-            return failed_measurement(FrameFlag.NO_CONTOUR)
-    mask, level = dark_mask(gray, settings)
-    if mask is None:
+    # The chain below starts `margin` in front of the base face; the cut behind the face
+    # reaches half as far.
+    margin = settings.base_margin + 3.0 * settings.contour_smoothing / calibration.scale
+    region = analysis_region(calibration, gray.shape[:2], 0.5 * margin * calibration.scale)
+    if region is None:
+        return failed_measurement(FrameFlag.NO_CONTOUR)
+    x, y, w, h = region.box
+    gray = gray[y : y + h, x : x + w]
+    offset = np.array([x, y], dtype=float)
+    # The threshold from the pixels in front of the base face only (DESIGN.md §8; see
+    # cilia.vision.region): a substrate behind it, of any grey level, is not in the statistics.
+    if settings.threshold is not None:
+        level = float(settings.threshold)
+        _, mask = cv2.threshold(gray, level, 255, cv2.THRESH_BINARY_INV)
+    elif settings.illumination == "uneven":
+        surface = threshold_surface(gray, region)
+        if surface is None:
+            return failed_measurement(FrameFlag.LOW_CONTRAST)
+        threshold_image, level = surface
+        mask = cv2.compare(gray, threshold_image, cv2.CMP_LE)
+    else:
+        otsu = otsu_level(gray, region.front)
+        if otsu is None:
+            return failed_measurement(FrameFlag.LOW_CONTRAST)
+        level = otsu
+        _, mask = cv2.threshold(gray, level, 255, cv2.THRESH_BINARY_INV)
+    count = cv2.countNonZero(cv2.bitwise_and(mask, region.front))
+    if count == 0 or count == cv2.countNonZero(region.front):
         return failed_measurement(FrameFlag.LOW_CONTRAST, level)
+    # Cut away what is dark behind the face and connected to the foot: holder, substrate.
+    behind = cv2.bitwise_and(mask, region.behind)
+    cut = False
+    for seed_u, seed_v in region.seeds:
+        if behind[seed_v, seed_u] == 255:
+            cv2.floodFill(behind, None, (int(seed_u), int(seed_v)), 128)
+            cut = True
+    if cut:
+        mask[behind == 128] = 0
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return failed_measurement(FrameFlag.NO_CONTOUR, level)
-    largest = max(contours, key=cv2.contourArea)
-    if largest.shape[0] < 16:
-        return failed_measurement(FrameFlag.NO_CONTOUR, level)
-    raw = largest[:, 0, :].astype(float)
-    height, width = gray.shape
+    cilium = _contour_at(contours, region.probe, 0.5 * calibration.diameter * calibration.scale)
+    if cilium is None:
+        return failed_measurement(
+            FrameFlag.NO_CONTOUR if not contours else FrameFlag.OFF_BASE, level
+        )
+    raw = cilium[:, 0, :].astype(float)
+    left, top, right, bottom = region.image_border
     touches = (
-        (raw[:, 0] <= 0) | (raw[:, 1] <= 0) | (raw[:, 0] >= width - 1) | (raw[:, 1] >= height - 1)
+        (left & (raw[:, 0] <= 0))
+        | (top & (raw[:, 1] <= 0))
+        | (right & (raw[:, 0] >= w - 1))
+        | (bottom & (raw[:, 1] >= h - 1))
     )
     crop, crop_offset = smoothed_crop(gray, raw, settings)
-    outline, contrast = refine_outline(raw - crop_offset, crop, level, settings)
+    outline, contrast = refine_outline(
+        raw - crop_offset, crop, level, settings, local=settings.edge_level == "local"
+    )
     if contrast < settings.min_contrast:
         return failed_measurement(FrameFlag.LOW_CONTRAST, level)
-    outline += crop_offset + offset
+    # From here on, rectified pixels (the camera's perspective removed; the identity without a
+    # homography): lengths and turning angles along the outline are the cilium's.
+    outline = calibration.rectify(outline + crop_offset + offset)
 
     scale = calibration.scale
     radius_px = 0.5 * calibration.diameter * scale
-    model = calibration.to_model(outline)
+    model = calibration.rectified_to_model(outline)
     holder = (
         calibration.holder_halfwidth
         if calibration.holder_halfwidth is not None
@@ -130,8 +190,9 @@ def measure_frame(
     )
     # Cut the holder away: the outline behind the base line (plus a margin where the outline
     # turns into the holder) and within the holder zone's half-width.
-    margin = settings.base_margin + 3.0 * settings.contour_smoothing / scale
-    behind = (model[:, 1] < margin) & (np.abs(model[:, 0]) <= holder + margin)
+    tilt = math.radians(calibration.face_tilt)
+    above_face = model[:, 1] * math.cos(tilt) - model[:, 0] * math.sin(tilt)
+    behind = (above_face < margin) & (np.abs(model[:, 0]) <= holder + margin)
     chain_index = longest_run(np.arange(outline.shape[0], dtype=float)[:, None], ~behind)
     if chain_index is None:
         return failed_measurement(FrameFlag.OFF_BASE, level)
@@ -141,7 +202,7 @@ def measure_frame(
         return failed_measurement(FrameFlag.OFF_BASE, level)
     # Both ends of the chain must sit at the base, one on each side of it.
     ends = model[index[[0, -1]]]
-    near = np.abs(ends[:, 1]) < margin + 4.0 / scale + 0.25 * calibration.diameter
+    near = np.abs(above_face[index[[0, -1]]]) < margin + 4.0 / scale + 0.25 * calibration.diameter
     sides = np.abs(np.abs(ends[:, 0]) - 0.5 * calibration.diameter) < 0.35 * calibration.diameter
     if not (near.all() and sides.all() and ends[0, 0] * ends[1, 0] < 0):
         return failed_measurement(FrameFlag.OFF_BASE, level)
@@ -208,7 +269,7 @@ def measure_frame(
         flags |= FrameFlag.LENGTH
 
     tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
-    xy = calibration.to_model(centre)
+    xy = calibration.rectified_to_model(centre)
     q, rms, counts = fit_segments(xy, s, calibration.lengths, settings, tip_margin=tip_margin)
     if counts[0] < settings.min_points or counts[1] < settings.min_points:
         flags |= FrameFlag.FEW_POINTS
@@ -227,7 +288,7 @@ def measure_frame(
         length_ratio=float(length_ratio),
         flags=flags,
         threshold=level,
-        centerline=centre if keep_geometry else None,
+        centerline=calibration.unrectify(centre) if keep_geometry else None,
         arclength=s if keep_geometry else None,
-        outline=chain if keep_geometry else None,
+        outline=calibration.unrectify(chain) if keep_geometry else None,
     )

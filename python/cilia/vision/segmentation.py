@@ -65,18 +65,30 @@ _EDGE_OFFSETS = np.arange(-3.0, 3.01, 0.5, dtype=np.float32)
 
 
 def refine_outline(
-    raw: NDArray[np.float64], gray: NDArray[np.uint8], level: float, settings: ExtractionSettings
+    raw: NDArray[np.float64],
+    gray: NDArray[np.uint8],
+    level: float,
+    settings: ExtractionSettings,
+    *,
+    local: bool = False,
 ) -> tuple[NDArray[np.float64], float]:
-    """Move each outline pixel to where the grey level crosses the threshold (sub-pixel).
+    """Move each outline pixel to where the grey level crosses the edge level (sub-pixel).
 
     A binary outline is quantised to whole pixels: on a nearly straight edge it is a staircase
     with long treads, a lateral error of up to half a pixel that repeats from frame to frame,
     which the arc fits (DESIGN.md §8) read as curvature: a bias on the straight frames. The
-    grey level along the edge normal crosses the threshold between pixels; linear
+    grey level along the edge normal crosses the edge level between pixels; linear
     interpolation finds where.
 
-    Returns the refined outline and the edge contrast: the median grey level 3 px outside the
-    outline minus 3 px inside.
+    The edge level is the global threshold ``level``, or with ``local`` the half-way level
+    between the dark plateau 3 px inside and the bright one 3 px outside each point, smoothed
+    along the outline. Under uneven light a global level sits nearer the dark side where the
+    backlight is dim and nearer the bright side where it is bright, and the two edges of the
+    cilium then move unequally; the local half level is where a symmetric blur puts the true
+    edge whatever the light (points with too little local contrast keep the global level).
+
+    Returns the refined outline and the edge contrast: the upper quartile over the outline of
+    the grey level 3 px outside minus 3 px inside.
     """
     smooth = max(settings.contour_smoothing, 0.0)
     outline = gaussian_filter1d(raw, smooth, axis=0, mode="wrap") if smooth > 0 else raw.copy()
@@ -96,7 +108,14 @@ def refine_outline(
         gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     ).astype(np.float32)
     # Dark inside, bright outside: the crossing nearest the pixel outline wins.
-    threshold = np.float32(level + 0.5)
+    threshold: NDArray[np.float32] | np.float32 = np.float32(level + 0.5)
+    if local:
+        inside = samples[:, :2].mean(axis=1)
+        outside = samples[:, -2:].mean(axis=1)
+        half = gaussian_filter1d(0.5 * (inside + outside), 3.0, mode="wrap")
+        contrast_here = gaussian_filter1d(outside - inside, 3.0, mode="wrap")
+        threshold = np.where(contrast_here >= settings.min_contrast, half, threshold)
+        threshold = threshold.astype(np.float32)[:, None]
     crossing = (samples[:, :-1] <= threshold) & (samples[:, 1:] > threshold)
     centre = (len(_EDGE_OFFSETS) - 2) / 2.0
     rank = np.where(crossing, np.abs(np.arange(len(_EDGE_OFFSETS) - 1) - centre), np.inf)
@@ -104,8 +123,12 @@ def refine_outline(
     found = np.isfinite(rank[np.arange(k.size), k])
     before = samples[np.arange(k.size), k]
     after = samples[np.arange(k.size), k + 1]
-    fraction = (threshold - before) / np.maximum(after - before, 1e-6)
+    level_here = threshold[:, 0] if np.ndim(threshold) == 2 else threshold
+    fraction = (level_here - before) / np.maximum(after - before, 1e-6)
     shift = _EDGE_OFFSETS[k] + fraction * (_EDGE_OFFSETS[1] - _EDGE_OFFSETS[0])
     shift = np.where(found, shift, 0.0)
-    contrast = float(np.median(samples[:, -1]) - np.median(samples[:, 0]))
+    # The contrast of the sharpest half of the outline: where the cilium moves during the
+    # exposure its edges are smeared over more than the +-3 px sampled, and the still base
+    # still tells a real edge from a uniform frame.
+    contrast = float(np.percentile(samples[:, -1] - samples[:, 0], 75))
     return outline + normal * shift[:, None], contrast

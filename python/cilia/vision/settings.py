@@ -43,9 +43,19 @@ class ExtractionSettings:
         Least centerline points per segment, >= 3.
     joint : bool
         With ``method="pose"``: refine both curvatures together after the sequential fit
-        (Gauss-Newton on the same residuals). On rendered PCC cilia the two agree to 0.1 1/m;
-        the joint fit spreads local errors of a real, not quite PCC, cilium over both segments
-        instead of handing them from segment 1 to segment 2.
+        (Gauss-Newton on the same residuals; default). The sequential fit hands segment 1's
+        error to segment 2 through the end pose; the joint fit spreads local errors of a real,
+        not quite PCC, cilium and of the calibration over both segments. On the shipped
+        renders it is 2.5-3x more accurate (0.018% / 0.041% of the range against 0.050% /
+        0.123%) and 2-4x less sensitive to a 1-px error in the calibrated base.
+    edge_level : {"local", "global"}
+        Where a sub-pixel edge is placed: at the half-way level between the local dark and
+        bright plateaus (default; right under uneven light), or at the frame's threshold.
+    illumination : {"uneven", "even"}
+        ``"uneven"`` (default): the threshold follows the backlight, fitted per frame as a
+        smooth surface (vignetting, gradients, drift; :func:`cilia.vision.region.
+        threshold_surface`); ``"even"``: one Otsu threshold per frame. Both are computed in
+        front of the base face only. Ignored when ``threshold`` is given.
     """
 
     threshold: int | None = None
@@ -59,7 +69,9 @@ class ExtractionSettings:
     max_residual: float | None = None
     length_tolerance: float = 0.1
     min_points: int = 8
-    joint: bool = False
+    joint: bool = True
+    edge_level: str = "local"
+    illumination: str = "uneven"
 
     def __post_init__(self) -> None:
         if self.threshold is not None and (
@@ -78,6 +90,10 @@ class ExtractionSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if self.edge_level not in ("local", "global"):
+            raise ValueError(f"edge_level must be 'local' or 'global', got {self.edge_level!r}")
+        if self.illumination not in ("uneven", "even"):
+            raise ValueError(f"illumination must be 'uneven' or 'even', got {self.illumination!r}")
         if self.method not in ("pose", "hyper"):
             raise ValueError(f"method must be 'pose' or 'hyper', got {self.method!r}")
         for name in ("tip_margin", "max_residual"):
