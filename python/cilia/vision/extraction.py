@@ -7,7 +7,7 @@ import csv
 import math
 import os
 import time as _time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +18,7 @@ from cilia._io import read_csv_rows
 from cilia.vision.calibration import Calibration, estimate_calibration
 from cilia.vision.flags import FrameFlag
 from cilia.vision.measurement import FrameMeasurement, failed_measurement, measure_frame
+from cilia.vision.parallel import ParallelMeasurements, measure_one
 from cilia.vision.reader import VideoFrames
 from cilia.vision.refine import BaseRefinement, refine_base
 from cilia.vision.settings import ExtractionSettings
@@ -282,8 +283,19 @@ class _Progress:
             self.progress.stop()
 
 
-def _run(
+def _measured(
     frames: Iterable[tuple[int, float, NDArray]],
+    calibration: Calibration,
+    settings: ExtractionSettings,
+) -> Iterator[tuple[int, float, FrameMeasurement, str | None]]:
+    """The serial run's rows: each frame measured as it is decoded."""
+    for index, time, image in frames:
+        measurement, error = measure_one(index, image, calibration, settings)
+        yield index, time, measurement, error
+
+
+def _run(
+    measured: Iterable[tuple[int, float, FrameMeasurement, str | None]],
     calibration: Calibration,
     settings: ExtractionSettings,
     output: Path | None,
@@ -300,13 +312,9 @@ def _run(
     started = _time.perf_counter()
     complete = False
     try:
-        for index, time, image in frames:
-            try:
-                measurement = measure_frame(image, calibration, settings)
-            except Exception as error:  # one bad frame must not end a long run
-                measurement = failed_measurement(FrameFlag.ERROR)
-                if len(summary.errors) < 10:
-                    summary.errors.append(f"frame {index}: {type(error).__name__}: {error}")
+        for index, time, measurement, error in measured:
+            if error is not None and len(summary.errors) < 10:
+                summary.errors.append(error)
             rows.add(index, time, measurement)
             summary.frames += 1
             if measurement.ok:
@@ -363,11 +371,12 @@ def extract_frames(
     if not (math.isfinite(fps) and fps > 0.0):
         raise ValueError(f"fps must be finite and > 0 (Hz), got {fps!r}")
     total = len(frames) if hasattr(frames, "__len__") else None
+    settings = settings or ExtractionSettings()
     numbered = ((i, i / fps, frame) for i, frame in enumerate(frames))
     return _run(
-        numbered,
+        _measured(numbered, calibration, settings),
         calibration,
-        settings or ExtractionSettings(),
+        settings,
         Path(output) if output is not None else None,
         progress,
         total,
@@ -392,6 +401,7 @@ def extract(
     roi: tuple[int, int, int, int] | None = None,
     refine: bool = True,
     refine_frames: int = 100,
+    workers: int | None = None,
     progress: bool = False,
 ) -> ExtractionResult:
     """Curvatures ``(q1, q2)`` of every frame of a video (paper Sec. II-B, DESIGN.md §8).
@@ -426,6 +436,10 @@ def extract(
     refine_frames : int
         Frames to refine on (every other one is measured), >= 8; frames that bend differently
         determine the pose best.
+    workers : int, optional
+        Processes that decode and measure chunks of the video (:mod:`cilia.vision.parallel`;
+        the rows are the serial run's, in order). Default: one per core for a video of at
+        least ``PARALLEL_MIN_FRAMES`` frames with time stamps and a known frame count, else 1.
     progress : bool
         Draw a progress bar with the frame rate (rich).
 
@@ -438,6 +452,8 @@ def extract(
     ValueError
         If the file cannot be opened as a video, or calibration fails.
     """
+    if workers is not None and (int(workers) != workers or workers < 1):
+        raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
     if int(reference_frame) != reference_frame or reference_frame < 0:
         raise ValueError(f"reference_frame must be an integer >= 0, got {reference_frame!r}")
     if int(refine_frames) != refine_frames or refine_frames < 8:
@@ -483,23 +499,55 @@ def extract(
             yield from buffered
             yield from frames
 
-        # Decoding stays in this thread: a read-ahead thread was measured slower (PyAV holds
-        # the GIL while decoding, and the GIL hand-offs around every OpenCV call cost more than
-        # the overlap gains on two cores).
+        count = _worker_count(workers, reader)
+        if count > 1:
+            # Every worker decodes its own chunks (cilia.vision.parallel): only rows cross.
+            assert reader.expected is not None
+            parallel = ParallelMeasurements(
+                Path(video),
+                calibration,
+                settings,
+                expected=reader.expected,
+                slack=reader.slack,
+                workers=count,
+                chunk=max(50, -(-reader.expected // (4 * count))),
+            )
+            measured, fault = iter(parallel), (lambda: parallel.fault)
+        else:
+            # Decoding stays in this thread: a read-ahead thread was measured slower (PyAV
+            # holds the GIL while decoding, and the GIL hand-offs around every OpenCV call cost
+            # more than the overlap gains on two cores).
+            measured, fault = _measured(chained(), calibration, settings), (lambda: reader.fault)
         return _run(
-            chained(),
+            measured,
             calibration,
             settings,
             Path(output) if output is not None else None,
             progress,
             reader.expected,
-            fault=lambda: reader.fault,
+            fault=fault,
             fps=reader.fps,
             expected=reader.expected,
             refinement=refinement,
         )
     finally:
         reader.close()
+
+
+PARALLEL_MIN_FRAMES = 1000
+"""Shortest video that :func:`extract` splits over processes by default: starting a worker pool
+costs about a second, the time of ~300 frames."""
+
+
+def _worker_count(workers: int | None, reader: VideoFrames) -> int:
+    """Workers for a run: as asked, or one per core for a long, seekable, counted video."""
+    if reader.expected is None or not math.isfinite(reader.fps):
+        return 1
+    if workers is None:
+        if reader.expected < PARALLEL_MIN_FRAMES:
+            return 1
+        workers = os.cpu_count() or 1
+    return max(1, min(int(workers), reader.expected // 50 or 1))
 
 
 def _refined(

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 class VideoFrames:
     """Grey frames of a video file via PyAV, remembering why decoding stopped."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, threads: bool = True) -> None:
         import av  # imported here: only reading files needs PyAV
 
         self._av = av
@@ -27,7 +27,9 @@ class VideoFrames:
             self.container.close()
             raise ValueError(f"{str(path)!r} has no video stream")
         self.stream = self.container.streams.video[0]
-        self.stream.thread_type = "AUTO"
+        # FFmpeg's own decoding threads, unless several readers share the cores (parallel
+        # extraction runs one reader per worker process).
+        self.stream.thread_type = "AUTO" if threads else "NONE"
         rate = self.stream.average_rate or self.stream.guessed_rate
         self.fps = float(rate) if rate else math.nan
         self.expected = int(self.stream.frames) or None
@@ -44,6 +46,31 @@ class VideoFrames:
         self.start = float(start * self.stream.time_base) if start is not None else 0.0
 
     def __iter__(self) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
+        yield from self._frames()
+        if (
+            self.fault is None
+            and self.expected is not None
+            and self.decoded < self.expected - self.slack
+        ):
+            self.fault = (
+                f"the file ends after {self.decoded} frames but its header announces "
+                f"{self.expected} (truncated?)"
+            )
+
+    def frames_from(self, start: int) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
+        """Frames from number ``start`` on: a seek to the key frame at or before it, then
+        decoding forward (frames before ``start`` are skipped). Needs time stamps; a decoding
+        failure sets :attr:`fault`, the end of the file does not."""
+        if start > 0 and math.isfinite(self.fps):
+            target = self.start + (start - 0.5) / self.fps
+            self.container.seek(
+                int(target / self.stream.time_base), stream=self.stream, backward=True
+            )
+        for index, time, image in self._frames():
+            if index >= start:
+                yield index, time, image
+
+    def _frames(self) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
         av = self._av
         iterator = self.container.decode(self.stream)
         previous: int | None = None
@@ -67,15 +94,6 @@ class VideoFrames:
             previous = index
             self.decoded += 1
             yield index, time, luma(frame)
-        if (
-            self.fault is None
-            and self.expected is not None
-            and self.decoded < self.expected - self.slack
-        ):
-            self.fault = (
-                f"the file ends after {self.decoded} frames but its header announces "
-                f"{self.expected} (truncated?)"
-            )
 
     def close(self) -> None:
         self.container.close()

@@ -38,7 +38,7 @@ __all__ = ["AnalysisRegion", "analysis_region", "otsu_level", "threshold_surface
 _REACH_MARGIN = 1.15
 
 # Spacing (px) of the backlight samples: a quadratic surface needs few.
-_SAMPLE_STEP = 8
+_SAMPLE_STEP = 12
 
 
 @dataclass(frozen=True)
@@ -238,10 +238,14 @@ def threshold_surface(
     cut = _otsu_of_values(np.clip(ratio * 128.0, 0.0, 255.0)) / 128.0
     coarse = np.tensordot(coefficients, region.coarse, axes=1) * cut
     height, width = gray.shape
+    # Upsampled as 8-bit: the mask only has to be right to a pixel (the edges are placed to a
+    # fraction of one by refine_outline), and an 8-bit resize costs a quarter of a float one.
     image = cv2.resize(
-        np.clip(coarse, 0.0, 255.0).astype(np.float32), (width, height), cv2.INTER_LINEAR
+        np.clip(np.rint(coarse), 0.0, 255.0).astype(np.uint8),
+        (width, height),
+        interpolation=cv2.INTER_LINEAR,
     )
-    return image.astype(np.uint8), float(np.median(coarse))
+    return image, float(np.median(coarse))
 
 
 def _otsu_of_values(values: NDArray[np.float64]) -> float:

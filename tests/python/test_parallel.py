@@ -1,0 +1,71 @@
+"""Extraction on several processes (cilia.vision.parallel) gives the serial run's rows, row for
+row, on a whole file and a truncated one, and up to the damage on a damaged one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cilia
+from cilia import render, video
+
+FPS = 25.0
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    scene = render.Scene(size=(320, 240), scale=18e3)
+    q = render.realistic_trajectory(np.arange(240) / FPS, cilia.Trapezoid(delay=0.37))
+    path = tmp_path_factory.mktemp("parallel") / "v.avi"
+    return render.render_video(path, q, fps=FPS, scene=scene, seed=3)
+
+
+def rows(result):
+    return np.column_stack([result.frame, result.time, result.q, result.flags])
+
+
+def test_parallel_rows_are_the_serial_rows(rendered, tmp_path):
+    serial = video.extract(rendered.path, tmp_path / "serial.csv", rendered.calibration, workers=1)
+    parallel = video.extract(
+        rendered.path, tmp_path / "parallel.csv", rendered.calibration, workers=2
+    )
+    assert serial.summary.frames == parallel.summary.frames == 240
+    np.testing.assert_array_equal(rows(serial), rows(parallel))
+    assert (tmp_path / "serial.csv").read_text() == (tmp_path / "parallel.csv").read_text()
+
+
+def test_parallel_run_of_a_truncated_file_says_so(rendered, tmp_path):
+    data = rendered.path.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: len(data) // 2])
+    serial = video.extract(cut, None, rendered.calibration, workers=1)
+    parallel = video.extract(cut, None, rendered.calibration, workers=2)
+    assert parallel.summary.fault is not None
+    assert ("truncated" in parallel.summary.fault) == ("truncated" in serial.summary.fault)
+    np.testing.assert_array_equal(rows(serial), rows(parallel))
+
+
+def test_parallel_run_of_a_damaged_file_keeps_the_rows_before_the_damage(rendered, tmp_path):
+    # 20 kB of noise over the middle of an MJPEG AVI. Before the damage both runs keep every
+    # row, identical and right. After it FFmpeg's demuxer reads on with frames it can no longer
+    # place (serial and parallel alike: rows there can be wrong, see the closing notes); the
+    # serial reader then runs short of the header's count and says so.
+    data = bytearray(rendered.path.read_bytes())
+    middle = len(data) // 2
+    noise = np.random.default_rng(0).integers(0, 256, 20_000, dtype=np.uint8)
+    data[middle : middle + noise.size] = noise.tobytes()
+    broken = tmp_path / "broken.avi"
+    broken.write_bytes(bytes(data))
+    serial = video.extract(broken, None, rendered.calibration, workers=1)
+    parallel = video.extract(broken, None, rendered.calibration, workers=2)
+    assert serial.summary.fault is not None
+    before = 100
+    np.testing.assert_array_equal(rows(serial)[:before], rows(parallel)[:before])
+    assert serial.ok[:before].all()
+    error = np.abs(serial.q[:before] - rendered.q[:before])
+    assert np.all(error <= 0.03 * np.ptp(rendered.q, axis=0))
+
+
+def test_workers_must_be_a_positive_integer(rendered):
+    with pytest.raises(ValueError, match="workers"):
+        video.extract(rendered.path, None, rendered.calibration, workers=0)
