@@ -1,4 +1,4 @@
-"""Command line for the vision pipeline: ``extract``, ``render`` and ``fold``.
+"""Command line for the vision pipeline: ``extract``, ``render``, ``fold`` and ``track-video``.
 
 Each command is a plain function calling the library (:mod:`cilia.video`, :mod:`cilia.render`,
 :mod:`cilia.fold`), so that the main ``cilia`` CLI can register it with
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Iterator, Sequence
 from enum import Enum
 from pathlib import Path
 from typing import Annotated
@@ -25,11 +26,17 @@ from cilia._io import OutputError, atomic_open, check_outputs, read_csv_rows
 from cilia.cli_args import numbers as _numbers
 from cilia.cli_args import positive as _positive
 from cilia.simulation import Trapezoid
+from cilia.vision import reader as video_reader
+from cilia.vision.extraction import _refined, _Rows
+from cilia.vision.tracker import Tracker
 
-__all__ = ["MAX_FRAMES", "app", "extract", "fold", "render"]
+__all__ = ["MAX_FRAMES", "app", "extract", "fold", "render", "track_video"]
 
 MAX_FRAMES = 1_000_000
 """Most frames ``cilia render`` writes (11 hours at 25 fps): a bound on its time and memory."""
+
+REFINE_FRAMES = 100
+"""Frames ``cilia track-video`` refines the base pose on (``extract``'s ``refine_frames``)."""
 
 app = typer.Typer(
     help="Video of a cilium -> segment curvatures -> one smooth cycle (paper Sec. II-B).",
@@ -69,6 +76,68 @@ def _lengths(text: str) -> tuple[float, float]:
             f"must be two lengths > 0 (m), got {text!r}", param_hint="--lengths"
         )
     return (values[0], values[1])
+
+
+def _calibration_hints(
+    scale: float | None,
+    base: str | None,
+    direction: float | None,
+    roi: str | None,
+    lengths: str,
+    diameter: float,
+    threshold: int | None,
+    reference_frame: int,
+) -> tuple[tuple[float, ...] | None, tuple[int, ...] | None, tuple[float, float]]:
+    """The calibration options of ``extract`` and ``track-video``, checked: the base ``(u, v)``,
+    the ROI box and the segment lengths (a ``BadParameter`` naming the option otherwise)."""
+    _positive(scale, "--scale", "px/m")
+    _positive(diameter, "--diameter", "m")
+    base_uv = _numbers(base, 2, "--base", "two pixel coordinates U,V")
+    roi_box = _numbers(roi, 4, "--roi", "four integers X,Y,WIDTH,HEIGHT")
+    if roi_box is not None and (
+        any(v != int(v) for v in roi_box) or min(roi_box[2:]) < 8 or min(roi_box[:2]) < 0
+    ):
+        raise typer.BadParameter(
+            "must be integers with X, Y >= 0 and WIDTH, HEIGHT >= 8", param_hint="--roi"
+        )
+    if direction is not None and not math.isfinite(direction):
+        raise typer.BadParameter(
+            f"must be a finite angle in degrees, got {direction!r}", param_hint="--direction"
+        )
+    if threshold is not None and not 0 <= threshold <= 255:
+        raise typer.BadParameter(f"must be in [0, 255], got {threshold}", param_hint="--threshold")
+    if reference_frame < 0:
+        raise typer.BadParameter(
+            f"must be >= 0, got {reference_frame}", param_hint="--reference-frame"
+        )
+    segment_lengths = _lengths(lengths)
+    box = tuple(int(v) for v in roi_box) if roi_box is not None else None
+    return base_uv, box, segment_lengths
+
+
+def _given_calibration(
+    scale: float | None,
+    base_uv: tuple[float, ...] | None,
+    direction: float | None,
+    lengths: tuple[float, float],
+    diameter: float,
+    mirror: bool,
+    tip: Tip,
+    box: tuple[int, ...] | None,
+) -> video.Calibration | None:
+    """The calibration the options give outright (scale, base and direction), else ``None``."""
+    if scale is None or base_uv is None or direction is None:
+        return None
+    return video.Calibration(
+        scale=scale,
+        base=(base_uv[0], base_uv[1]),
+        direction=direction,
+        lengths=lengths,
+        diameter=diameter,
+        mirror=mirror,
+        tip=tip.value,
+        roi=box,
+    )
 
 
 def extract(
@@ -129,47 +198,35 @@ def extract(
         int,
         typer.Option(help="Index (>= 0) of a frame with the cilium straight, to calibrate from."),
     ] = 0,
+    refine: Annotated[
+        bool,
+        typer.Option(help="Refine the base pose on the first 100 frames before the run."),
+    ] = True,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            help="Processes decoding and measuring (>= 1). Default: one per core for videos "
+            "of 1000 frames or more."
+        ),
+    ] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar with the frame rate.")] = True,
 ) -> None:
-    """Measure the curvatures (q1, q2) of both segments in every frame of a video."""
+    """Measure the curvatures (q1, q2) of both segments in every frame of a video.
+
+    Exit code 0 when every frame was measured, 3 when some were not (flagged rows, or the file
+    ended early: every row is still written), 1 when none was, 2 for bad options."""
+    if workers is not None and workers < 1:
+        raise typer.BadParameter(f"must be >= 1, got {workers}", param_hint="--workers")
     if not video_path.is_file():
         raise typer.BadParameter(f"{str(video_path)!r} is not a file", param_hint="VIDEO")
     _distinct({"--output": output}, {"VIDEO": video_path})
-    _positive(scale, "--scale", "px/m")
-    _positive(diameter, "--diameter", "m")
-    base_uv = _numbers(base, 2, "--base", "two pixel coordinates U,V")
-    roi_box = _numbers(roi, 4, "--roi", "four integers X,Y,WIDTH,HEIGHT")
-    if roi_box is not None and (
-        any(v != int(v) for v in roi_box) or min(roi_box[2:]) < 8 or min(roi_box[:2]) < 0
-    ):
-        raise typer.BadParameter(
-            "must be integers with X, Y >= 0 and WIDTH, HEIGHT >= 8", param_hint="--roi"
-        )
-    if direction is not None and not math.isfinite(direction):
-        raise typer.BadParameter(
-            f"must be a finite angle in degrees, got {direction!r}", param_hint="--direction"
-        )
-    if threshold is not None and not 0 <= threshold <= 255:
-        raise typer.BadParameter(f"must be in [0, 255], got {threshold}", param_hint="--threshold")
-    if reference_frame < 0:
-        raise typer.BadParameter(
-            f"must be >= 0, got {reference_frame}", param_hint="--reference-frame"
-        )
-    segment_lengths = _lengths(lengths)
-    box = tuple(int(v) for v in roi_box) if roi_box is not None else None
+    base_uv, box, segment_lengths = _calibration_hints(
+        scale, base, direction, roi, lengths, diameter, threshold, reference_frame
+    )
     settings = video.ExtractionSettings(threshold=threshold, method=method.value)
-    calibration = None
-    if scale is not None and base_uv is not None and direction is not None:
-        calibration = video.Calibration(
-            scale=scale,
-            base=(base_uv[0], base_uv[1]),
-            direction=direction,
-            lengths=segment_lengths,
-            diameter=diameter,
-            mirror=mirror,
-            tip=tip.value,
-            roi=box,
-        )
+    calibration = _given_calibration(
+        scale, base_uv, direction, segment_lengths, diameter, mirror, tip, box
+    )
     try:
         result = video.extract(
             video_path,
@@ -185,6 +242,8 @@ def extract(
             direction=direction,
             mirror=mirror,
             roi=box,
+            refine=refine,
+            workers=workers,
             progress=progress,
         )
     except ValueError as error:
@@ -193,6 +252,14 @@ def extract(
     if result.summary.measured == 0:
         typer.echo("no frame could be measured", err=True)
         raise typer.Exit(code=1)
+    if result.summary.failed > 0 or result.summary.fault is not None:
+        # Partial: the rows are all written (flagged), the code says not every frame is there.
+        typer.echo(
+            f"partial: {result.summary.failed} of {result.summary.frames} rows without both "
+            "curvatures (their flags and the hints above say why)",
+            err=True,
+        )
+        raise typer.Exit(code=3)
 
 
 def _read_q(path: Path) -> np.ndarray:
@@ -431,6 +498,373 @@ def fold(
     )
 
 
+class _StreamRows(_Rows):
+    """``extract``'s CSV writer (same columns, same atomic move into place) that keeps no rows
+    in memory: a live run may last for hours."""
+
+    def add(self, index: int, time: float, measurement: video.FrameMeasurement) -> None:
+        super().add(index, time, measurement)
+        # _Rows flushes the file every `flush_every` rows (counted in memory): then forget them.
+        if len(self.rows) >= self.flush_every:
+            self.rows.clear()
+
+
+_BARS = "▁▂▃▄▅▆▇█"
+
+
+def _sparkline(values: Sequence[float]) -> str:
+    """Unicode bars of ``values`` between their least and largest finite value (``·`` for NaN)."""
+    data = np.asarray(values, dtype=float)
+    finite = np.isfinite(data)
+    if not finite.any():
+        return "·" * data.size
+    low, high = float(data[finite].min()), float(data[finite].max())
+    span = high - low if high > low else 1.0
+    steps = len(_BARS) - 1
+    return "".join(
+        _BARS[round((v - low) / span * steps)] if math.isfinite(v) else "·" for v in data
+    )
+
+
+def _live_view(stats, last, recent: Sequence[Sequence[float]], elapsed: float, source: str):
+    """The live panel: current q, recent values, measured fraction, latency, drops."""
+    from rich.table import Table  # imported here: only interactive runs draw
+
+    table = Table(title=f"cilia track-video: {source}", show_header=False, box=None)
+    table.add_column(justify="right", style="bold")
+    table.add_column(justify="right")
+    table.add_column()
+    history = np.asarray(recent, dtype=float).reshape(-1, 2)
+    for k in range(2):
+        value = float(last.q[k]) if last is not None else math.nan
+        text = f"{value:+9.1f} 1/m" if math.isfinite(value) else "      --- 1/m"
+        table.add_row(f"q{k + 1}", text, _sparkline(history[:, k]))
+    if last is None:
+        table.add_row("frame", "---", "waiting for the first frame")
+    else:
+        flags = last.flags.names() if last.flags else "ok"
+        table.add_row("frame", f"{last.time:.3f} s", f"number {last.frame_index}: {flags}")
+    fraction = stats.measured_fraction
+    table.add_row(
+        "measured",
+        f"{fraction:6.1%}" if math.isfinite(fraction) else "   ---",
+        f"{stats.measured}/{stats.frames}, {stats.dropped} dropped, "
+        f"{stats.frames / elapsed if elapsed > 0 else 0.0:.1f} fps",
+    )
+    table.add_row(
+        "latency",
+        f"{1e3 * stats.latency_median:6.2f} ms",
+        f"median, p99 {1e3 * stats.latency_p99:.2f} ms",
+    )
+    table.add_row(
+        "window",
+        f"{stats.analysed_fraction:6.0%}" if math.isfinite(stats.analysed_fraction) else "   ---",
+        f"of the pixels; {stats.windowed} windowed, {stats.fallbacks} fallbacks",
+    )
+    return table
+
+
+def _first_frames(source) -> Iterator[tuple[int, np.ndarray]]:
+    """Frames ``(number, image)`` of a video file (a Path: opened and closed here) or of an
+    opened capture (its frames are consumed), for the calibration."""
+    if isinstance(source, Path):
+        reader = video_reader.VideoFrames(source)
+        try:
+            for number, _, image in reader:
+                yield number, image.copy()
+        finally:
+            reader.close()
+        return
+    number = 0
+    while True:
+        ok, image = source.read()
+        if not ok or image is None:
+            return
+        yield number, image
+        number += 1
+
+
+def _calibrate(
+    source,
+    calibration: video.Calibration | None,
+    refine: bool,
+    reference_frame: int,
+    settings: video.ExtractionSettings,
+    hint: str,
+    **hints,
+) -> tuple[video.Calibration, object | None]:
+    """The calibration as ``extract`` makes it: estimated from frame ``reference_frame`` unless
+    given, then (``refine``) its base pose refined on the first frames (every other one of
+    extract's ``refine_frames``); the refinement or ``None``."""
+    frames = _first_frames(source)
+    buffered: list[np.ndarray] = []
+    try:
+        if calibration is None:
+            number = -1
+            for number, image in frames:
+                buffered.append(image)
+                if number >= reference_frame:
+                    break
+            if number < reference_frame:
+                raise typer.BadParameter(
+                    f"is {reference_frame}, beyond the {len(buffered)} frames the source delivered",
+                    param_hint="--reference-frame",
+                )
+            try:
+                calibration = video.estimate_calibration(buffered[-1], settings=settings, **hints)
+            except ValueError as error:
+                raise typer.BadParameter(str(error), param_hint=hint) from error
+        refinement = None
+        if refine:
+            for _, image in frames:
+                buffered.append(image)
+                if len(buffered) >= REFINE_FRAMES:
+                    break
+            calibration, refinement = _refined(buffered[::2], calibration, settings)
+    finally:
+        frames.close()
+    return calibration, refinement
+
+
+def track_video(
+    video_path: Annotated[
+        Path | None,
+        typer.Argument(
+            metavar="VIDEO",
+            help="Video file of the cilium (any format FFmpeg reads); or give --camera.",
+            show_default=False,
+        ),
+    ] = None,
+    camera: Annotated[
+        int | None,
+        typer.Option(help="Index (>= 0) of a camera to track live instead of a file."),
+    ] = None,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "--output", "-o", help="CSV of curvatures per frame to write (the columns of extract)."
+        ),
+    ] = None,
+    max_frames: Annotated[
+        int | None, typer.Option(help="Stop after this many frames (>= 1).")
+    ] = None,
+    realtime: Annotated[
+        bool,
+        typer.Option(
+            help="Play VIDEO at its frame rate and measure only the newest frame, counting the "
+            "skipped ones as dropped (a camera always runs so)."
+        ),
+    ] = False,
+    live: Annotated[
+        bool, typer.Option(help="Show the curvatures live in the terminal (rich).")
+    ] = True,
+    search_margin: Annotated[
+        float | None,
+        typer.Option(
+            help="Largest motion between frames that the analysis window covers, in pixels "
+            "(>= 0). Default: a tenth of the cilium's length."
+        ),
+    ] = None,
+    scale: Annotated[
+        float | None,
+        typer.Option(
+            help="Pixels per metre (> 0). Default: from the known length in the reference frame."
+        ),
+    ] = None,
+    base: Annotated[
+        str | None,
+        typer.Option(help="Base position U,V in pixels (V down). Default: found at the holder."),
+    ] = None,
+    direction: Annotated[
+        float | None,
+        typer.Option(
+            help="Base tangent's image angle in degrees, counter-clockwise from +U on screen "
+            "(90 = up)."
+        ),
+    ] = None,
+    mirror: Annotated[
+        bool,
+        typer.Option(
+            help="Model +x (where q > 0 bends) is counter-clockwise from the base tangent on "
+            "screen."
+        ),
+    ] = False,
+    roi: Annotated[
+        str | None, typer.Option(help="Region X,Y,WIDTH,HEIGHT in pixels to analyse.")
+    ] = None,
+    lengths: Annotated[
+        str, typer.Option(help="Segment lengths L1,L2 in metres, base segment first.")
+    ] = "3e-3,5e-3",
+    diameter: Annotated[float, typer.Option(help="Cilium diameter in metres (> 0).")] = 1e-3,
+    tip: Annotated[Tip, typer.Option(help="Tip shape.")] = Tip.round,
+    threshold: Annotated[
+        int | None,
+        typer.Option(
+            help="Fixed grey threshold in [0, 255] (cilium at or below). Default: adaptive."
+        ),
+    ] = None,
+    method: Annotated[
+        Method,
+        typer.Option(help="pose: curvature with the base pose known; hyper: free circle fit."),
+    ] = (Method.pose),
+    reference_frame: Annotated[
+        int,
+        typer.Option(help="Index (>= 0) of a frame with the cilium straight, to calibrate from."),
+    ] = 0,
+    refine: Annotated[
+        bool,
+        typer.Option(
+            help=f"Refine the base pose on the first {REFINE_FRAMES} frames before tracking, as "
+            "extract does (kept only if it fits the centrelines better; a camera's first "
+            "frames go to it before the live view starts)."
+        ),
+    ] = True,
+) -> None:
+    """Track the curvatures (q1, q2) of a video or a live camera, shown as they are measured.
+
+    Exit code 0 when every frame was measured, 3 when some frames failed or the video stopped
+    early (a decoding fault, or Ctrl-C on a file: the rows so far are then kept in
+    <stem>.partial.csv), 1 when no frame could be measured. Ctrl-C ends a camera run normally.
+    The --output CSV has extract's columns; in real time (a camera, or --realtime) it has a row
+    per measured frame and none for a dropped one.
+    """
+    import cv2  # imported here: OpenCV's camera access is only needed by this command
+
+    if (video_path is None) == (camera is None):
+        raise typer.BadParameter(
+            "give either a VIDEO file or --camera N, not both"
+            if video_path is not None
+            else "give a VIDEO file or --camera N",
+            param_hint="VIDEO/--camera",
+        )
+    if video_path is not None and not video_path.is_file():
+        raise typer.BadParameter(f"{str(video_path)!r} is not a file", param_hint="VIDEO")
+    if camera is not None and camera < 0:
+        raise typer.BadParameter(f"must be >= 0, got {camera}", param_hint="--camera")
+    if max_frames is not None and max_frames < 1:
+        raise typer.BadParameter(f"must be >= 1, got {max_frames}", param_hint="--max-frames")
+    if search_margin is not None and not (math.isfinite(search_margin) and search_margin >= 0):
+        raise typer.BadParameter(
+            f"must be finite and >= 0 (px), got {search_margin!r}", param_hint="--search-margin"
+        )
+    _distinct({"--output": output}, {"VIDEO": video_path})
+    base_uv, box, segment_lengths = _calibration_hints(
+        scale, base, direction, roi, lengths, diameter, threshold, reference_frame
+    )
+    settings = video.ExtractionSettings(threshold=threshold, method=method.value)
+    hint = "VIDEO" if video_path is not None else "--camera"
+    capture = None
+    if camera is not None:
+        capture = cv2.VideoCapture(camera)
+        if not capture.isOpened():
+            capture.release()
+            raise typer.BadParameter(f"camera {camera} cannot be opened", param_hint="--camera")
+    try:
+        try:
+            calibration, refinement = _calibrate(
+                video_path if video_path is not None else capture,
+                _given_calibration(
+                    scale, base_uv, direction, segment_lengths, diameter, mirror, tip, box
+                ),
+                refine,
+                reference_frame,
+                settings,
+                hint,
+                lengths=segment_lengths,
+                diameter=diameter,
+                tip=tip.value,
+                scale=scale,
+                base=base_uv,
+                direction=direction,
+                mirror=mirror,
+                roi=box,
+            )
+        except ValueError as error:  # an unreadable file
+            raise typer.BadParameter(str(error), param_hint=hint) from error
+        if refinement is not None:
+            typer.echo(str(refinement))
+        tracker = Tracker(calibration, settings, search_margin=search_margin)
+        try:
+            frames = tracker.stream(
+                video_path if video_path is not None else capture,
+                realtime=realtime or camera is not None,
+                max_frames=max_frames,
+            )
+        except ValueError as error:
+            raise typer.BadParameter(str(error), param_hint=hint) from error
+        interrupted = _show(
+            frames, tracker, output, live, str(video_path) if video_path else f"camera {camera}"
+        )
+    finally:
+        if capture is not None:
+            capture.release()
+    stats = tracker.stats
+    stopped_early = stats.fault is not None or (interrupted and camera is None)
+    if stats.measured == 0:
+        typer.echo("no frame could be measured", err=True)
+        raise typer.Exit(code=1)
+    if stats.failed > 0 or stopped_early:
+        raise typer.Exit(code=3)
+
+
+def _show(frames, tracker: Tracker, output: Path | None, live: bool, source: str) -> bool:
+    """Run the stream, drawing it live and writing its rows; whether Ctrl-C stopped it."""
+    import time
+    from collections import deque
+
+    from rich.console import Console
+    from rich.live import Live
+
+    rows = _StreamRows(output) if output is not None else None
+    recent: deque[tuple[float, float]] = deque(maxlen=36)
+    started = time.perf_counter()
+    last = None
+    drawn = -math.inf
+    interrupted = False
+    complete = False
+    view = Live(console=Console(), auto_refresh=False) if live else None
+    try:
+        if view is not None:
+            view.start()
+        try:
+            for tracked in frames:
+                last = tracked
+                recent.append((float(tracked.q[0]), float(tracked.q[1])))
+                if rows is not None:
+                    rows.add(tracked.frame_index, tracked.time, tracked.measurement)
+                now = time.perf_counter()
+                if view is not None and now - drawn >= 0.1:  # at most 10 redraws a second
+                    view.update(
+                        _live_view(tracker.stats, last, recent, now - started, source),
+                        refresh=True,
+                    )
+                    drawn = now
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            frames.close()
+        if view is not None:
+            view.update(
+                _live_view(tracker.stats, last, recent, time.perf_counter() - started, source),
+                refresh=True,
+            )
+        # A camera run ends with Ctrl-C: its CSV is complete. A file's is partial.
+        complete = not interrupted or source.startswith("camera ")
+    finally:
+        if view is not None:
+            view.stop()
+            if not view.console.is_terminal:
+                view.console.line()  # a terminal's Live ends its last line itself
+        written = rows.finish(complete) if rows is not None else None
+    typer.echo(str(tracker.stats))
+    if interrupted:
+        typer.echo("  interrupted" + (": partial results kept" if not complete else ""))
+    if written is not None:
+        typer.echo(f"  written to {written}")
+    return interrupted
+
+
 app.command("extract")(extract)
 app.command("render")(render)
 app.command("fold")(fold)
+app.command("track-video")(track_video)

@@ -69,3 +69,36 @@ def test_parallel_run_of_a_damaged_file_keeps_the_rows_before_the_damage(rendere
 def test_workers_must_be_a_positive_integer(rendered):
     with pytest.raises(ValueError, match="workers"):
         video.extract(rendered.path, None, rendered.calibration, workers=0)
+
+
+def test_extract_command_says_a_run_was_partial(rendered, tmp_path):
+    from typer.testing import CliRunner
+
+    from cilia import cli_video
+
+    data = rendered.path.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: len(data) // 2])
+    output = tmp_path / "cut.csv"
+    calibration = rendered.calibration
+    arguments = [
+        "extract",
+        str(cut),
+        "-o",
+        str(output),
+        "--no-progress",
+        "--scale",
+        str(calibration.scale),
+        "--base",
+        f"{calibration.base[0]},{calibration.base[1]}",
+        "--direction",
+        str(calibration.direction),
+    ]
+    result = CliRunner().invoke(cli_video.app, arguments)
+    assert result.exit_code == 3, result.output
+    assert "partial" in result.output
+    assert output.is_file()
+    assert "DECODE_ERROR" in output.read_text().splitlines()[-1]
+    bad = CliRunner().invoke(cli_video.app, [*arguments[:5], "--workers", "0"])
+    assert bad.exit_code == 2
+    assert "--workers" in bad.output

@@ -36,8 +36,8 @@ the cilium can be: no hand-drawn ROI, substrates and holders of any width cut aw
 :mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline), :mod:`~cilia.vision.
 centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),
 :mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.refine` (the base pose refined
-across frames), :mod:`~cilia.vision.reader` (video files) and :mod:`~cilia.vision.extraction` (the
-run over a video). :mod:`cilia.video`
+across frames), :mod:`~cilia.vision.reader` (video files), :mod:`~cilia.vision.extraction` (the
+run over a video) and :mod:`~cilia.vision.tracker` (the live tracker). :mod:`cilia.video`
 re-exports the same public names.
 """
 
@@ -56,6 +56,7 @@ from cilia.vision.measurement import FrameMeasurement, measure_frame
 from cilia.vision.refine import BaseRefinement, refine_base
 from cilia.vision.settings import ExtractionSettings
 from cilia.vision.target import TargetCalibration, calibrate_target, scale_from_points
+from cilia.vision.tracker import TrackedFrame, TrackedPlant, Tracker, TrackerStats, pcc_camera
 
 __all__ = [
     "CSV_COLUMNS",
@@ -67,6 +68,10 @@ __all__ = [
     "FrameFlag",
     "FrameMeasurement",
     "TargetCalibration",
+    "TrackedFrame",
+    "TrackedPlant",
+    "Tracker",
+    "TrackerStats",
     "calibrate_target",
     "estimate_calibration",
     "extract",
@@ -75,6 +80,7 @@ __all__ = [
     "fit_circle_hyper",
     "fit_segments",
     "measure_frame",
+    "pcc_camera",
     "read_curvatures",
     "refine_base",
     "scale_from_points",

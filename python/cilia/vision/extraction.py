@@ -431,8 +431,9 @@ def extract(
     refine : bool
         Refine the base pose on the video's first ``refine_frames`` frames before the run
         (:func:`cilia.vision.refine.refine_base`): a 1-px error of the base then adds ~0.03% of
-        the curvature ranges instead of 0.5-1.2%. Kept only if it lowers the centrelines'
-        residual; the summary says what it moved and how sure it is.
+        the curvature ranges instead of 0.5-1.2%. Applied only if it lowers the centrelines'
+        residual and exceeds the refinement's own bias floor (0.2 px, 0.15 degrees); the
+        summary says what it found and how sure it is.
     refine_frames : int
         Frames to refine on (every other one is measured), >= 8; frames that bend differently
         determine the pose best.
@@ -561,6 +562,8 @@ def _refined(
         return calibration, None
     if not refinement.residual[1] < refinement.residual[0]:
         return calibration, None
+    if not refinement.significant:
+        return calibration, refinement
     return refinement.calibration, refinement
 
 

@@ -131,7 +131,7 @@ def _fit_joint(
     second: NDArray[np.float64],
     q: NDArray[np.float64],
     length1: float,
-    iterations: int = 3,
+    iterations: int = 2,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Refine ``(q1, q2)`` on both segments' points at once (Gauss-Newton).
 

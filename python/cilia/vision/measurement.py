@@ -145,7 +145,7 @@ def measure_frame(
         level = otsu
         _, mask = cv2.threshold(gray, level, 255, cv2.THRESH_BINARY_INV)
     count = cv2.countNonZero(cv2.bitwise_and(mask, region.front))
-    if count == 0 or count == cv2.countNonZero(region.front):
+    if count == 0 or count == region.front_count:
         return failed_measurement(FrameFlag.LOW_CONTRAST, level)
     # Cut away what is dark behind the face and connected to the foot: holder, substrate.
     behind = cv2.bitwise_and(mask, region.behind)
@@ -155,7 +155,8 @@ def measure_frame(
             cv2.floodFill(behind, None, (int(seed_u), int(seed_v)), 128)
             cut = True
     if cut:
-        mask[behind == 128] = 0
+        # The filled component (128) out of the mask, with OpenCV's vector code.
+        cv2.subtract(mask, cv2.inRange(behind, 128, 128), dst=mask)
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cilium = _contour_at(contours, region.probe, 0.5 * calibration.diameter * calibration.scale)
     if cilium is None:

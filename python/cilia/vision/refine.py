@@ -37,6 +37,10 @@ __all__ = ["BaseRefinement", "refine_base"]
 # The prior's width (px): a calibration is rarely off by more than this.
 _PRIOR_PX = 3.0
 
+FLOOR = (0.2, 0.15)
+"""Corrections below ``(px, degrees)`` are within what the refinement itself gets wrong on an
+exact calibration (see :attr:`BaseRefinement.significant`)."""
+
 
 @dataclass(frozen=True)
 class BaseRefinement:
@@ -66,9 +70,18 @@ class BaseRefinement:
     frames: int
     residual: tuple[float, float]
 
+    @property
+    def significant(self) -> bool:
+        """Whether the correction exceeds the refinement's own bias floor (:data:`FLOOR`):
+        on exact calibrations of rendered cilia it moves the base by 0.05-0.07 px and turns it
+        by 0.05-0.06 degrees, systematically (the centreline's own small deviations from two
+        arcs); a smaller correction is not worth applying."""
+        return bool(math.hypot(*self.offset) > FLOOR[0] or abs(self.rotation) > FLOOR[1])
+
     def __str__(self) -> str:
+        applied = "" if self.significant else " (not applied: within its bias floor)"
         return (
-            f"base refined on {self.frames} frames: moved by ({self.offset[0]:+.2f}, "
+            f"base refined on {self.frames} frames{applied}: moved by ({self.offset[0]:+.2f}, "
             f"{self.offset[1]:+.2f}) px ± {self.uncertainty[0]:.2f} px, turned by "
             f"{self.rotation:+.3f}° ± {self.uncertainty[1]:.3f}°; centreline residual "
             f"{self.residual[0] * 1e6:.2f} → {self.residual[1] * 1e6:.2f} µm"

@@ -21,6 +21,7 @@ the front half-plane are polygons in the camera image too.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -82,6 +83,15 @@ class AnalysisRegion:
     design: NDArray[np.float64]
     coarse: NDArray[np.float64]
 
+    @property
+    def front_count(self) -> int:
+        """Pixels in front of the face (cached: every frame asks)."""
+        count = self.__dict__.get("_front_count")
+        if count is None:
+            count = cv2.countNonZero(self.front)
+            object.__setattr__(self, "_front_count", count)
+        return count
+
 
 def _face_direction(calibration: Calibration) -> NDArray[np.float64]:
     """Unit vector of the face line in the model frame (the model's +x, tilted by face_tilt)."""
@@ -89,7 +99,6 @@ def _face_direction(calibration: Calibration) -> NDArray[np.float64]:
     return np.array([math.cos(tilt), math.sin(tilt)])
 
 
-@lru_cache(maxsize=16)
 def analysis_region(
     calibration: Calibration, shape: tuple[int, int], band: float = 4.0
 ) -> AnalysisRegion | None:
@@ -99,23 +108,80 @@ def analysis_region(
     rim of a dark substrate, a thin dark strip along the whole face, goes with the substrate
     instead of joining the cilium's contour.
 
-    Cached: a video's frames share it. ``None`` when the region misses the frame entirely.
+    The reach region is cached per calibration and frame size (a video's frames share it); a
+    ROI cuts a window out of it, cheaply, so that a tracker moving its window every frame pays
+    no more than the slicing. ``None`` when the region misses the frame (or the ROI).
     """
+    if calibration.roi is None:
+        return _reach_region(calibration, shape, band)
+    full = _reach_region(dataclasses.replace(calibration, roi=None), shape, band)
+    return None if full is None else _window(full, calibration.roi, shape)
+
+
+def _window(
+    full: AnalysisRegion, roi: tuple[int, int, int, int], shape: tuple[int, int]
+) -> AnalysisRegion | None:
+    """The part of ``full`` inside ``roi``; an edge of the ROI (or of the image) is a border."""
+    height, width = shape
+    bx, by, bw, bh = full.box
+    rx, ry, rw, rh = (int(v) for v in roi)
+    x0, y0 = max(rx, bx), max(ry, by)
+    x1, y1 = min(rx + rw, bx + bw, width), min(ry + rh, by + bh, height)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    box = (x0, y0, x1 - x0, y1 - y0)
+    shift = np.array([bx - x0, by - y0])
+
+    def inside(points: NDArray[np.int64]) -> NDArray[np.bool_]:
+        return (
+            (points[:, 0] >= 0)
+            & (points[:, 0] < box[2])
+            & (points[:, 1] >= 0)
+            & (points[:, 1] < box[3])
+        )
+
+    seeds = full.seeds + shift
+    samples = full.samples + shift
+    samples = samples[inside(samples)]
+    cu, cv = np.meshgrid(
+        np.linspace(0.0, box[2] - 1.0, max(2, box[2] // _SAMPLE_STEP)),
+        np.linspace(0.0, box[3] - 1.0, max(2, box[3] // _SAMPLE_STEP)),
+    )
+    rows = slice(y0 - by, y1 - by)
+    columns = slice(x0 - bx, x1 - bx)
+    return AnalysisRegion(
+        box=box,
+        front=np.ascontiguousarray(full.front[rows, columns]),
+        behind=np.ascontiguousarray(full.behind[rows, columns]),
+        seeds=seeds[inside(seeds)],
+        probe=(int(full.probe[0] + shift[0]), int(full.probe[1] + shift[1])),
+        image_border=(
+            x0 in (rx, 0),
+            y0 in (ry, 0),
+            x1 in (rx + rw, width),
+            y1 in (ry + rh, height),
+        ),
+        samples=samples,
+        design=_quadratic_terms(samples[:, 0], samples[:, 1], box),
+        coarse=np.moveaxis(_quadratic_terms(cu, cv, box), -1, 0),
+    )
+
+
+@lru_cache(maxsize=16)
+def _reach_region(
+    calibration: Calibration, shape: tuple[int, int], band: float
+) -> AnalysisRegion | None:
+    """The region of the reach disc's bounding box (no ROI), see :func:`analysis_region`."""
     height, width = shape
     scale = calibration.scale
     reach = _REACH_MARGIN * (calibration.total_length + calibration.diameter)
-    if calibration.roi is not None:
-        x0, y0, w, h = calibration.roi
-        x1, y1 = min(x0 + w, width), min(y0 + h, height)
-        border = (True, True, True, True)
-    else:
-        square = np.array([[-reach, -reach], [reach, -reach], [reach, reach], [-reach, reach]])
-        corners = calibration.to_image(square)
-        low = np.floor(corners.min(axis=0)).astype(int)
-        high = np.ceil(corners.max(axis=0)).astype(int) + 1
-        x0, y0 = max(int(low[0]), 0), max(int(low[1]), 0)
-        x1, y1 = min(int(high[0]), width), min(int(high[1]), height)
-        border = (x0 == 0, y0 == 0, x1 == width, y1 == height)
+    square = np.array([[-reach, -reach], [reach, -reach], [reach, reach], [-reach, reach]])
+    corners = calibration.to_image(square)
+    low = np.floor(corners.min(axis=0)).astype(int)
+    high = np.ceil(corners.max(axis=0)).astype(int) + 1
+    x0, y0 = max(int(low[0]), 0), max(int(low[1]), 0)
+    x1, y1 = min(int(high[0]), width), min(int(high[1]), height)
+    border = (x0 == 0, y0 == 0, x1 == width, y1 == height)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return None
     box = (x0, y0, x1 - x0, y1 - y0)
@@ -256,14 +322,19 @@ def _otsu_of_values(values: NDArray[np.float64]) -> float:
     classes and its first maximum sits just above the dark class, where a sparse sample's
     threshold would cut into the cilium's blurred edge.
     """
-    histogram = np.bincount(np.clip(values, 0, 255).astype(np.int64), minlength=256)
-    level = _otsu_of_histogram(histogram.astype(np.float64)) or 0.0
+    bins = np.clip(values, 0, 255).astype(np.int64)
+    histogram = np.bincount(bins, minlength=256).astype(np.float64)
+    level = _otsu_of_histogram(histogram) or 0.0
+    # The class means from cumulative sums of the histogram (each bin holds its values' sum).
+    count = np.cumsum(histogram)
+    mass = np.cumsum(np.bincount(bins, weights=values, minlength=256))
     for _ in range(4):
-        dark = values <= level
-        if dark.all() or not dark.any():
+        k = min(max(math.floor(level), 0), 255)
+        below, above = count[k], count[-1] - count[k]
+        if below <= 0 or above <= 0:
             break
-        level = 0.5 * (float(values[dark].mean()) + float(values[~dark].mean()))
-    return level
+        level = 0.5 * (mass[k] / below + (mass[-1] - mass[k]) / above)
+    return float(level)
 
 
 def otsu_level(gray: NDArray[np.uint8], mask: NDArray[np.uint8]) -> float | None:
