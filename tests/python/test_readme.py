@@ -51,3 +51,19 @@ def test_sweep_example_runs_and_its_comments_are_true(tmp_path, monkeypatch):
     assert len(rows["plant"]) == 300
     assert run.summary == Path("yield") / "summary.html"
     assert (tmp_path / "yield" / "summary.html").stat().st_size > 10_000
+
+
+def test_video_example_runs_and_its_comment_is_true(tmp_path, monkeypatch):
+    # The README's fourth example: a rendered rig (tilted camera, a substrate), calibrated from
+    # a chessboard and a rest frame, extracted and tracked (about 10 s).
+    import numpy as np
+
+    code = re.findall(r"```python\n(.*?)```", README.read_text("utf-8"), re.S)[3]
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(code, "README video example", "exec"), namespace)
+    result, q = namespace["result"], namespace["q"]
+    assert result.summary.measured == 100
+    error = np.sqrt(np.mean((result.q - q) ** 2, axis=0)) / np.ptp(q, axis=0)
+    assert np.all(error < 0.005)
+    assert (tmp_path / "q.csv").is_file()

@@ -83,7 +83,8 @@ class BaseRefinement:
         return (
             f"base refined on {self.frames} frames{applied}: moved by ({self.offset[0]:+.2f}, "
             f"{self.offset[1]:+.2f}) px ± {self.uncertainty[0]:.2f} px, turned by "
-            f"{self.rotation:+.3f}° ± {self.uncertainty[1]:.3f}°; centreline residual "
+            f"{self.rotation:+.3f}° ± {self.uncertainty[1]:.3f}° (statistical; bias floor "
+            f"{FLOOR[0]:g} px, {FLOOR[1]:g}°); centreline residual "
             f"{self.residual[0] * 1e6:.2f} → {self.residual[1] * 1e6:.2f} µm"
         )
 

@@ -286,16 +286,15 @@ def threshold_surface(
     for _ in range(2):
         if bright.sum() < 12:
             break
-        # Normal equations of the 6-term fit, without BLAS: a LAPACK least-squares solve on a
-        # few thousand rows was measured at 10 ms on a busy two-core machine (thread
-        # contention), the einsum at a few tens of microseconds.
-        weighted = region.design * bright[:, None]
-        normal = np.einsum("ni,nj->ij", weighted, region.design)
+        # Normal equations of the 6-term fit: a LAPACK least-squares solve on a few thousand
+        # rows was measured at 10 ms on a busy two-core machine (thread contention); the 6x6
+        # normal matrix of the selected rows costs ~50 us.
+        rows = region.design[bright]
         try:
-            coefficients = np.linalg.solve(normal, np.einsum("ni,n->i", weighted, values))
+            coefficients = np.linalg.solve(rows.T @ rows, rows.T @ values[bright])
         except np.linalg.LinAlgError:
             return None
-        surface = np.einsum("ni,i->n", region.design, coefficients)
+        surface = region.design @ coefficients
         # Refit on what is bright relative to the fitted light, not to one global level.
         bright = values > 0.8 * surface
     if surface is None or not np.all(surface > 0.0):
