@@ -305,7 +305,8 @@ def test_simulate_is_clean_or_correct(params, dt, duration, record_period, perio
     for name, a in run.arrays().items():
         assert np.all(np.isfinite(a)), name
     assert np.all(np.abs(run.q * np.asarray(params.length)) <= 8 * math.pi)
-    assert run.time[-1] == pytest.approx(float(duration), abs=float(dt))
+    # dt=None is the automatic choice: the step the run says it took.
+    assert run.time[-1] == pytest.approx(float(duration), abs=float(run.dt))
     m = run.metrics
     assert all(math.isfinite(v) for v in (m.swept_area, *m.peak_pressure, *m.rms_pressure))
 
