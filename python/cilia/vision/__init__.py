@@ -31,7 +31,8 @@ leaves what it measured in ``<output>.partial.csv``.
 The package has one module per concept: :mod:`~cilia.vision.calibration` (scale, base pose,
 homography; the estimate from a straight frame), :mod:`~cilia.vision.support` (uneven light and
 a substrate under the cilium, in that frame), :mod:`~cilia.vision.target` (homography and scale
-from a chessboard or a ruler), :mod:`~cilia.vision.region` (where in a frame
+from a chessboard or a ruler), :mod:`~cilia.vision.backlight` (the backlight as a smooth surface),
+:mod:`~cilia.vision.region` (where in a frame
 the cilium can be: no hand-drawn ROI, substrates and holders of any width cut away),
 :mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline), :mod:`~cilia.vision.
 centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),

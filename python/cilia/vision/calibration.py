@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 from cilia import pcc
 from cilia.vision.segmentation import dark_mask, gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
-from cilia.vision.support import find_support, flatten
+from cilia.vision.support import find_support, flatten, line_samples
 
 
 @dataclass(frozen=True)
@@ -195,12 +195,7 @@ def _edge_offset(
     edges of the cilium alike, which the centerline does not see, but moves a lone edge).
     Returns the median over the lines (0 if none crosses).
     """
-    t = np.arange(-reach, reach + 1e-9, 0.25)
-    starts = point + offsets[:, None] * side
-    map_u = (starts[:, 0:1] + t * axis[0]).astype(np.float32)
-    map_v = (starts[:, 1:2] + t * axis[1]).astype(np.float32)
-    values = cv2.remap(gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    values = values.astype(np.float32)
+    t, values = line_samples(gray, point, axis, side, offsets, reach)
     plateau = max(2, t.size // 8)
     found = []
     for row in values:

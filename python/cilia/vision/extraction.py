@@ -17,8 +17,13 @@ from numpy.typing import NDArray
 from cilia._io import read_csv_rows
 from cilia.vision.calibration import Calibration, estimate_calibration
 from cilia.vision.flags import FrameFlag
-from cilia.vision.measurement import FrameMeasurement, failed_measurement, measure_frame
-from cilia.vision.parallel import ParallelMeasurements, measure_one
+from cilia.vision.measurement import (
+    FrameMeasurement,
+    failed_measurement,
+    measure_frame,
+    measure_one,
+)
+from cilia.vision.parallel import ParallelMeasurements
 from cilia.vision.reader import VideoFrames
 from cilia.vision.refine import BaseRefinement, refine_base
 from cilia.vision.settings import ExtractionSettings

@@ -66,6 +66,19 @@ def failed_measurement(flags: FrameFlag, threshold: float = math.nan) -> FrameMe
     return FrameMeasurement(nan2, nan2.copy(), (0, 0), math.nan, flags, threshold)
 
 
+def measure_one(
+    index: int, image, calibration: Calibration, settings: ExtractionSettings
+) -> tuple[FrameMeasurement, str | None]:
+    """One frame's measurement, never raising: an unforeseen exception is an ``ERROR`` flag and
+    its message."""
+    try:
+        return measure_frame(image, calibration, settings), None
+    except Exception as error:  # one bad frame must not end a long run
+        return failed_measurement(
+            FrameFlag.ERROR
+        ), f"frame {index}: {type(error).__name__}: {error}"
+
+
 def _contour_at(
     contours: Sequence[NDArray[np.int32]], probe: tuple[int, int], reach: float
 ) -> NDArray[np.int32] | None:

@@ -21,27 +21,13 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from cilia.vision.calibration import Calibration
-from cilia.vision.flags import FrameFlag
-from cilia.vision.measurement import FrameMeasurement, failed_measurement, measure_frame
+from cilia.vision.measurement import FrameMeasurement, measure_one
 from cilia.vision.reader import VideoFrames
 from cilia.vision.settings import ExtractionSettings
 
-__all__ = ["ParallelMeasurements", "measure_one"]
+__all__ = ["ParallelMeasurements"]
 
 Row = tuple[int, float, FrameMeasurement, "str | None"]
-
-
-def measure_one(
-    index: int, image, calibration: Calibration, settings: ExtractionSettings
-) -> tuple[FrameMeasurement, str | None]:
-    """One frame's measurement, never raising: an unforeseen exception is an ``ERROR`` flag and
-    its message."""
-    try:
-        return measure_frame(image, calibration, settings), None
-    except Exception as error:  # one bad frame must not end a long run
-        return failed_measurement(
-            FrameFlag.ERROR
-        ), f"frame {index}: {type(error).__name__}: {error}"
 
 
 def _chunk(

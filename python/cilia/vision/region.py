@@ -30,9 +30,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cilia.vision.backlight import fit_backlight, quadratic_terms
 from cilia.vision.calibration import Calibration
 
-__all__ = ["AnalysisRegion", "analysis_region", "otsu_level", "threshold_surface"]
+__all__ = [
+    "AnalysisRegion",
+    "analysis_region",
+    "otsu_level",
+    "threshold_surface",
+]
 
 # The reach disc's radius over L + D: room for a cilium a little longer than calibrated, whose
 # LENGTH flag then says so instead of a clipped outline.
@@ -162,8 +168,8 @@ def _window(
             y1 in (ry + rh, height),
         ),
         samples=samples,
-        design=_quadratic_terms(samples[:, 0], samples[:, 1], box),
-        coarse=np.moveaxis(_quadratic_terms(cu, cv, box), -1, 0),
+        design=quadratic_terms(samples[:, 0], samples[:, 1], box),
+        coarse=np.moveaxis(quadratic_terms(cu, cv, box), -1, 0),
     )
 
 
@@ -252,16 +258,9 @@ def _reach_region(
         probe=(int(probe[0]), int(probe[1])),
         image_border=border,
         samples=grid,
-        design=_quadratic_terms(grid[:, 0], grid[:, 1], box),
-        coarse=np.moveaxis(_quadratic_terms(cu, cv, box), -1, 0),
+        design=quadratic_terms(grid[:, 0], grid[:, 1], box),
+        coarse=np.moveaxis(quadratic_terms(cu, cv, box), -1, 0),
     )
-
-
-def _quadratic_terms(u: NDArray, v: NDArray, box: tuple[int, int, int, int]) -> NDArray:
-    """``1, x, y, x^2, x y, y^2`` with ``(x, y)`` the crop coordinates scaled to [-1, 1]."""
-    x = 2.0 * np.asarray(u, dtype=float) / max(box[2] - 1, 1) - 1.0
-    y = 2.0 * np.asarray(v, dtype=float) / max(box[3] - 1, 1) - 1.0
-    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
 
 
 def threshold_surface(
@@ -280,24 +279,11 @@ def threshold_surface(
     values = gray[region.samples[:, 1], region.samples[:, 0]].astype(np.float64)
     if values.size < 12 or values.max() - values.min() < 1.0:
         return None
-    level = _otsu_of_values(values)
-    bright = values > level
-    surface = None
-    for _ in range(2):
-        if bright.sum() < 12:
-            break
-        # Normal equations of the 6-term fit: a LAPACK least-squares solve on a few thousand
-        # rows was measured at 10 ms on a busy two-core machine (thread contention); the 6x6
-        # normal matrix of the selected rows costs ~50 us.
-        rows = region.design[bright]
-        try:
-            coefficients = np.linalg.solve(rows.T @ rows, rows.T @ values[bright])
-        except np.linalg.LinAlgError:
-            return None
-        surface = region.design @ coefficients
-        # Refit on what is bright relative to the fitted light, not to one global level.
-        bright = values > 0.8 * surface
-    if surface is None or not np.all(surface > 0.0):
+    coefficients = fit_backlight(values, region.design, values > _otsu_of_values(values), 2)
+    if coefficients is None:
+        return None
+    surface = region.design @ coefficients
+    if not np.all(surface > 0.0):
         return None
     ratio = values / surface
     cut = _otsu_of_values(np.clip(ratio * 128.0, 0.0, 255.0)) / 128.0

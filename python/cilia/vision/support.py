@@ -28,7 +28,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Support", "find_support", "flatten"]
+from cilia.vision.backlight import fit_backlight, quadratic_terms
+
+__all__ = ["Support", "find_support", "flatten", "line_samples"]
 
 _STEP = 8  # spacing (px) of the backlight samples
 
@@ -42,13 +44,8 @@ def _grid(shape: tuple[int, int]) -> tuple[NDArray, NDArray, NDArray]:
         np.linspace(0.0, width - 1.0, max(2, width // _STEP)),
         np.linspace(0.0, height - 1.0, max(2, height // _STEP)),
     )
-    return points, _terms(points[:, 0], points[:, 1], shape), _terms(cu, cv, shape)
-
-
-def _terms(u: NDArray, v: NDArray, shape: tuple[int, int]) -> NDArray:
-    x = 2.0 * np.asarray(u, dtype=float) / max(shape[1] - 1, 1) - 1.0
-    y = 2.0 * np.asarray(v, dtype=float) / max(shape[0] - 1, 1) - 1.0
-    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=-1)
+    box = (0, 0, width, height)
+    return points, quadratic_terms(points[:, 0], points[:, 1], box), quadratic_terms(cu, cv, box)
 
 
 def flatten(gray: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
@@ -63,22 +60,7 @@ def flatten(gray: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
     points, design, coarse = _grid(gray.shape)
     values = gray[points[:, 1], points[:, 0]].astype(np.float64)
     level, _ = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    bright = values > level
-    coefficients = None
-    for _ in range(3):
-        if bright.sum() < 12:
-            break
-        weighted = design * bright[:, None]
-        try:
-            coefficients = np.linalg.solve(
-                np.einsum("ni,nj->ij", weighted, design), np.einsum("ni,n->i", weighted, values)
-            )
-        except np.linalg.LinAlgError:
-            break
-        # Refit on what lies near the fitted light: neither the dark cilium nor a support
-        # brighter than the backlight.
-        fitted = np.einsum("ni,i->n", design, coefficients)
-        bright = (values > 0.8 * fitted) & (values < 1.1 * fitted)
+    coefficients = fit_backlight(values, design, values > level, 3, upper=1.1)
     if coefficients is None:
         return gray, float(np.median(values))
     surface_coarse = np.tensordot(coarse, coefficients, axes=([-1], [0]))
@@ -116,6 +98,25 @@ class Support:
     half_width: float
 
 
+def line_samples(
+    gray: NDArray[np.uint8],
+    point: NDArray[np.float64],
+    axis: NDArray[np.float64],
+    side: NDArray[np.float64],
+    offsets: NDArray[np.float64],
+    reach: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
+    """The grey image sampled (bilinear, every 0.25 px over ``[-reach, reach]``) along lines
+    parallel to ``axis`` through ``point + offset * side``: the positions ``t`` along the lines
+    and one row of samples per offset."""
+    t = np.arange(-reach, reach + 1e-9, 0.25)
+    starts = point + offsets[:, None] * side
+    map_u = (starts[:, 0:1] + t * axis[0]).astype(np.float32)
+    map_v = (starts[:, 1:2] + t * axis[1]).astype(np.float32)
+    values = cv2.remap(gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return t, values.astype(np.float32)
+
+
 def _crossings(
     gray: NDArray[np.uint8],
     point: NDArray[np.float64],
@@ -127,12 +128,7 @@ def _crossings(
     """Points where the grey level along lines parallel to ``axis`` (at lateral ``offsets``
     from ``point``) crosses half-way between its plateaus before and after, nearest ``point``;
     rising or falling. Lines without a clear step are left out."""
-    t = np.arange(-reach, reach + 1e-9, 0.25)
-    starts = point + offsets[:, None] * side
-    map_u = (starts[:, 0:1] + t * axis[0]).astype(np.float32)
-    map_v = (starts[:, 1:2] + t * axis[1]).astype(np.float32)
-    values = cv2.remap(gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    values = values.astype(np.float32)
+    t, values = line_samples(gray, point, axis, side, offsets, reach)
     plateau = max(2, t.size // 8)
     found = []
     for offset, row in zip(offsets, values, strict=True):
@@ -226,7 +222,7 @@ def find_support(
     )
     if cv2.countNonZero(thick) < 4 * size * size:
         found = _support_not_dark(flat if raw is None else raw, region, radius)
-        return None if found is None else (flat, found[1])
+        return None if found is None else (flat, found)
     near_thick = cv2.dilate(thick, np.ones((5, 5), np.uint8), iterations=2)
     thin = cv2.bitwise_and(region, cv2.bitwise_not(near_thick))
     count, labels, stats, _ = cv2.connectedComponentsWithStats(thin, connectivity=8)
@@ -265,7 +261,7 @@ def find_support(
 
 def _support_not_dark(
     flat: NDArray[np.uint8], region: NDArray[np.uint8], radius: float
-) -> tuple[NDArray[np.uint8], Support] | None:
+) -> Support | None:
     """A support that is not darker than the threshold (mid-grey, or brighter than the
     backlight): the cilium's dark region ends at it. The foot is the end beyond which the frame
     is not backlight; the face is found there as for a dark support."""
@@ -306,4 +302,4 @@ def _support_not_dark(
     face = _fit_face(flat, ends[foot], axis, radius)
     if face is None:
         return None
-    return flat, Support(face[0], face[1], axis, math.inf)
+    return Support(face[0], face[1], axis, math.inf)
