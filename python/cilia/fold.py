@@ -48,14 +48,21 @@ def fourier_design(phase: ArrayLike, order: int) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    phase : array_like, shape (N,)
-        Phases (cycles; any real, the series is 1-periodic).
+    phase : array_like, shape (N,) [-]
+        Phases, in cycles; any real, the series is 1-periodic.
     order : int
         ``K`` >= 0.
 
     Returns
     -------
-    ndarray, shape (N, 2K + 1)
+    ndarray, shape (N, 2K + 1) [-]
+        One row per phase; column 0 is 1, columns ``2k - 1`` and ``2k`` are
+        ``cos 2 pi k phi`` and ``sin 2 pi k phi``.
+
+    Raises
+    ------
+    ValueError
+        If ``order`` is not an integer >= 0.
     """
     if int(order) != order or order < 0:
         raise ValueError(f"order must be an integer >= 0, got {order!r}")
@@ -89,30 +96,36 @@ def _series(
 class FoldResult:
     """One smooth cycle fitted to many.
 
-    Attributes
+    Below, ``u`` is the unit of the folded values (e.g. 1/m for curvatures), ``M`` the number of
+    points of the phase grid, ``N`` the number of input samples and ``C`` of channels.
+
+    Parameters
     ----------
-    period : float
-        Period (s).
-    t0 : float
-        Time of phase 0 (s).
+    period : float [s]
+        Period.
+    t0 : float [s]
+        Time of phase 0.
     orders : tuple of int
         Fourier order per channel.
-    coefficients : tuple of ndarray
+    coefficients : tuple of ndarray [u]
         ``[a_0, a_1, b_1, ..., a_K, b_K]`` per channel.
-    phase : ndarray, shape (M,)
-        Grid of phases in [0, 1).
-    q, dq, ddq : ndarray, shape (M, C)
-        The cycle and its first two time derivatives on the grid (units of the input, per s,
-        per s^2).
-    residual_std : ndarray, shape (C,)
+    phase : ndarray, shape (M,) [-]
+        Grid of phases in [0, 1), in cycles.
+    q : ndarray, shape (M, C) [u]
+        The cycle on the grid.
+    dq : ndarray, shape (M, C) [u/s]
+        Its first time derivative on the grid.
+    ddq : ndarray, shape (M, C) [u/s^2]
+        Its second time derivative on the grid.
+    residual_std : ndarray, shape (C,) [u]
         RMS residual of the inliers per channel.
-    inliers : ndarray of bool, shape (N, C)
+    inliers : ndarray of bool, shape (N, C) [-]
         Which input samples the final fit used (False for NaN and rejected outliers).
-    outliers : ndarray of int, shape (C,)
-        Finite samples rejected as outliers per channel.
-    cv_error : tuple of ndarray
+    outliers : ndarray of int, shape (C,) [-]
+        Finite samples rejected as outliers per channel (a count).
+    cv_error : tuple of ndarray, optional [u]
         Cross-validated RMS error per order ``0..max_order`` and channel (empty when the order
-        was given).
+        was given). Default ``()``.
     """
 
     period: float
@@ -130,11 +143,25 @@ class FoldResult:
 
     @property
     def time(self) -> NDArray[np.float64]:
-        """Grid times within the cycle (s), ``phase * period``."""
+        """Grid times within the cycle.
+
+        ``phase * period``, shape ``(M,)``, in s.
+        """
         return self.phase * self.period
 
     def phase_of(self, times: ArrayLike) -> NDArray[np.float64]:
-        """Phase in [0, 1) of times (s)."""
+        """Phase in [0, 1) of times.
+
+        Parameters
+        ----------
+        times : array_like [s]
+            Times.
+
+        Returns
+        -------
+        ndarray [-]
+            ``(times - t0) / period`` modulo 1, in cycles, the shape of ``times``.
+        """
         x = (np.asarray(times, dtype=float) - self.t0) / self.period
         return x - np.floor(x)
 
@@ -143,14 +170,20 @@ class FoldResult:
 
         Parameters
         ----------
-        times : array_like, shape (N,)
-            Times (s).
-        derivative : {0, 1, 2}
-            0: value; 1: first time derivative (per s); 2: second (per s^2).
+        times : array_like, shape (N,) [s]
+            Times.
+        derivative : {0, 1, 2}, optional
+            0: value; 1: first time derivative; 2: second. Default 0.
 
         Returns
         -------
-        ndarray, shape (N, C)
+        ndarray, shape (N, C) [u, u/s or u/s^2]
+            The value (in the unit ``u`` of the folded values) or its derivative (per s, per s^2).
+
+        Raises
+        ------
+        ValueError
+            If ``derivative`` is not 0, 1 or 2.
         """
         phase = self.phase_of(np.asarray(times, dtype=float).ravel())
         return np.stack(
@@ -249,24 +282,25 @@ def estimate_period(
 
     Parameters
     ----------
-    times : array_like, shape (N,)
-        Sample times (s), increasing.
-    values : array_like, shape (N,) or (N, C)
-        Samples; NaN rows are ignored.
-    min_period, max_period : float, optional
-        Search range (s); defaults: 4 samples and half the record.
-    order : int
-        Fourier order of the refinement, >= 1.
+    times : array_like, shape (N,) [s]
+        Sample times, increasing.
+    values : array_like, shape (N,) or (N, C) [u]
+        Samples in any unit ``u``; NaN rows are ignored.
+    min_period, max_period : float or None, optional [s]
+        Search range. Defaults: 4 samples (of the median sample step) and half the record.
+    order : int, optional
+        Fourier order of the refinement, >= 1. Default 15.
 
     Returns
     -------
-    float
-        Period (s).
+    float [s]
+        Period.
 
     Raises
     ------
     ValueError
-        If fewer than two periods fit in the record or nothing periodic is found.
+        If there are fewer than 16 finite samples, the times are not strictly increasing, fewer
+        than two periods fit in the record or nothing periodic is found.
     """
     times = np.asarray(times, dtype=float).ravel()
     values = np.asarray(values, dtype=float).reshape(times.size, -1)
@@ -358,34 +392,37 @@ def fold(
 
     Parameters
     ----------
-    times : array_like, shape (N,)
-        Sample times (s).
-    values : array_like, shape (N,) or (N, C)
-        Samples (e.g. curvatures ``q1, q2`` in 1/m); NaN samples are ignored.
-    period : float, optional
-        Period (s), > 0; estimated with :func:`estimate_period` when omitted.
-    t0 : float
-        Time of phase 0 (s), e.g. the start of a pressure rise (:mod:`cilia.sync`).
-    order : int, optional
+    times : array_like, shape (N,) [s]
+        Sample times.
+    values : array_like, shape (N,) or (N, C) [u]
+        Samples in any unit ``u`` (e.g. curvatures ``q1, q2`` in 1/m); NaN samples are ignored.
+    period : float or None, optional [s]
+        Period, > 0; estimated with :func:`estimate_period` when omitted.
+    t0 : float, optional [s]
+        Time of phase 0, e.g. the start of a pressure rise (:mod:`cilia.sync`). Default 0.0.
+    order : int or None, optional
         Fourier order ``K`` >= 0 for all channels; chosen per channel by cross-validation when
         omitted.
-    max_order : int
-        Largest order tried by cross-validation, >= 1.
-    folds : int
-        Cross-validation folds, >= 2.
-    outlier_threshold : float
-        Rejection threshold in robust standard deviations, > 0 (``inf`` disables rejection).
-    outlier_floor : float
+    max_order : int, optional
+        Largest order tried by cross-validation, >= 1. Default 40.
+    folds : int, optional
+        Cross-validation folds, >= 2. Default 5.
+    outlier_threshold : float, optional [-]
+        Rejection threshold in robust standard deviations (1.4826 MAD), > 0 (``inf`` disables
+        rejection). Default 4.0.
+    outlier_floor : float, optional [-]
         Residuals below this fraction of a channel's range (1st to 99th percentile) are never
-        rejected, >= 0.
-    max_iterations : int
-        Most rejection rounds, >= 0.
-    grid : int
-        Points of the output phase grid, >= 8.
+        rejected, >= 0. Default 0.01.
+    max_iterations : int, optional
+        Most rejection rounds, >= 0. Default 10.
+    grid : int, optional
+        Points of the output phase grid, >= 8. Default 200.
 
     Returns
     -------
     FoldResult
+        The fitted cycle, its derivatives on the phase grid, the chosen orders and the
+        inlier masks.
 
     Raises
     ------

@@ -53,30 +53,41 @@ class CiliumGeometry:
 
     Parameters
     ----------
-    length : (float, float)
-        Segment lengths ``L_i`` (m), > 0.
-    radius : float
-        Radius of the round cross-section (m), > 0 and at most a quarter of the shorter
-        segment (slender-body drag and beam theory need a slender cilium).
-    youngs_modulus : (float, float)
-        Effective bending modulus ``E_i`` of each segment for a solid section (Pa), > 0: the
+    length : (float, float), optional [m]
+        Segment lengths ``L_i``, > 0. Default ``(3.0e-3, 5.0e-3)``.
+    radius : float, optional [m]
+        Radius of the round cross-section, > 0 and at most a quarter of the shorter segment
+        (slender-body drag and beam theory need a slender cilium). Default ``0.5e-3``.
+    youngs_modulus : (float, float), optional [Pa]
+        Effective bending modulus ``E_i`` of each segment for a solid section, > 0: the
         bending stiffness is ``E_i I`` with ``I = π r⁴/4``. The cavity makes it softer than
-        the wall material (0.38 / 0.09 MPa for the default cilium).
-    wall_modulus : float
-        Young's modulus of the wall material (Pa), > 0, for stretching and shear (Poisson
-        ratio 1/2); PDMS is ~1.5 MPa. The PCC model has no stretch or shear.
-    area_moment : (float, float)
-        Bending moment per unit pressure ``m_i`` (m³), > 0: cavity area times eccentricity.
-    body_density, fluid_density : float
-        Densities of the cilium and the fluid (kg/m³), > 0.
-    viscosity : float
-        Dynamic viscosity of the fluid (Pa·s), > 0 (glycerol: 1.412).
-    pressure_min, pressure_max : (float, float)
-        Valve limits (Pa, gauge), ``pressure_max > pressure_min``.
-    gravity : (float, float)
-        Gravitational acceleration in the base frame (m/s²); zero disables it.
-    name : str
-        A label.
+        the wall material. Default: 0.38 / 0.09 MPa, the ``E_i = k_i / (I L_i)`` of the default
+        cilium's stiffness (80 / 40 ms viscous time constants).
+    wall_modulus : float, optional [Pa]
+        Young's modulus of the wall material, > 0, for stretching and shear (Poisson ratio
+        1/2); PDMS is ~1.5 MPa. The PCC model has no stretch or shear. Default ``1.5e6``.
+    area_moment : (float, float), optional [m^3]
+        Bending moment per unit pressure ``m_i``, > 0: cavity area times eccentricity.
+        Default: ``m_i = a_i / L_i`` of the default cilium, with which 120 / 140 kPa bend each
+        segment by 110 degrees.
+    body_density, fluid_density : float, optional [kg/m^3]
+        Densities of the cilium and the fluid, > 0. Defaults 1030.0 (PDMS) and 1261.0
+        (glycerol).
+    viscosity : float, optional [Pa s]
+        Dynamic viscosity of the fluid, > 0. Default 1.412 (glycerol).
+    pressure_min, pressure_max : (float, float), optional [Pa]
+        Valve limits (gauge), ``pressure_max > pressure_min``. Defaults ``(0.0, 0.0)`` and
+        ``(120.0e3, 140.0e3)``.
+    gravity : (float, float), optional [m/s^2]
+        Gravitational acceleration in the base frame; zero disables it. Default ``(0.0, 0.0)``.
+    name : str, optional
+        A label (not compared by ``==``). Default ``''``.
+
+    Raises
+    ------
+    ValueError
+        If a value is not finite, not positive where it must be, the radius is too large for
+        a slender cilium, or ``pressure_max <= pressure_min`` for a segment.
     """
 
     length: Pair = (3.0e-3, 5.0e-3)
@@ -120,45 +131,97 @@ class CiliumGeometry:
         set_(self, "name", str(self.name))
 
     def replace(self, **changes: Any) -> CiliumGeometry:
-        """A copy with some fields replaced (validated like any other)."""
+        """A copy with some fields replaced (validated like any other).
+
+        Parameters
+        ----------
+        **changes
+            New field values by name, in the units of :class:`CiliumGeometry`.
+
+        Returns
+        -------
+        CiliumGeometry
+            The copy.
+
+        Raises
+        ------
+        ValueError
+            For an invalid value (an unknown field name raises ``TypeError``).
+        """
         return dataclasses.replace(self, **changes)
 
     @property
     def total_length(self) -> float:
-        """``L1 + L2`` (m)."""
+        """Total length of the cilium.
+
+        ``L1 + L2``, in m.
+        """
         return self.length[0] + self.length[1]
 
     @property
     def section_area(self) -> float:
-        """Cross-section area ``π r²`` (m²)."""
+        """Cross-section area.
+
+        ``π r²``, in m².
+        """
         return math.pi * self.radius**2
 
     @property
     def second_moment(self) -> float:
-        """Second moment of area ``I = π r⁴/4`` (m⁴)."""
+        """Second moment of area of the cross-section.
+
+        ``I = π r⁴/4``, in m⁴.
+        """
         return 0.25 * math.pi * self.radius**4
 
     @property
     def bending_stiffness(self) -> Pair:
-        """``E_i I`` per segment (N·m²)."""
+        """Bending stiffness of each segment.
+
+        ``(E_1 I, E_2 I)``, in N·m².
+        """
         i = self.second_moment
         return (self.youngs_modulus[0] * i, self.youngs_modulus[1] * i)
 
     def drag_coefficients(self) -> Pair:
-        """Resistive-force coefficients ``(C_N, C_T)`` per unit length (N·s/m²).
+        """Resistive-force coefficients ``(C_N, C_T)`` per unit length.
 
         Slender-body theory for a cylinder of length ``L = L1 + L2`` and radius ``r`` at low
         Reynolds number: ``C_N = 4πμ/(ln(L/r) + 1/2)`` (the PCC model's isotropic ``d``,
         DESIGN.md §5) and ``C_T = 2πμ/(ln(L/r) − 1/2)``. Their ratio tends to 2 for very slender
         rods; for the default cilium (``L/r = 16``) it is 1.39.
+
+        Returns
+        -------
+        c_n : float [N s/m^2]
+            Normal coefficient ``C_N``.
+        c_t : float [N s/m^2]
+            Tangential coefficient ``C_T``.
         """
         log = math.log(self.total_length / self.radius)
         mu = self.viscosity
         return (4.0 * math.pi * mu / (log + 0.5), 2.0 * math.pi * mu / (log - 0.5))
 
     def static_curvature(self, pressure: tuple[float, float]) -> Pair:
-        """Curvature ``m_i P_i / (E_i I)`` (1/m) each segment reaches under a constant pressure
-        (Pa) without gravity: the closed-form uniform-moment arc."""
+        """Curvature each segment reaches under a constant pressure, without gravity.
+
+        The closed-form uniform-moment arc: ``m_i P_i / (E_i I)``.
+
+        Parameters
+        ----------
+        pressure : (float, float) [Pa]
+            Gauge pressure per segment.
+
+        Returns
+        -------
+        (float, float) [1/m]
+            Curvature ``m_i P_i / (E_i I)`` of each segment.
+
+        Raises
+        ------
+        ValueError
+            If ``pressure`` is not two finite numbers.
+        """
         p = _pair("pressure", pressure, positive=False)
         ei = self.bending_stiffness
         return (self.area_moment[0] * p[0] / ei[0], self.area_moment[1] * p[1] / ei[1])

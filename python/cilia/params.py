@@ -66,35 +66,50 @@ def _damping(value: Any) -> tuple[tuple[float, float, float], tuple[float, float
 
 @dataclass(frozen=True)
 class CiliumParams:
-    """Parameters of a two-segment PCC cilium (eq. (1) of the paper). Segment 1 is the base.
+    """Parameters of a two-segment PCC cilium (eq. (1) of the paper).
+
+    Segment 1 is the base. Field names, units and ranges are those of the Rust core's
+    ``CiliumParams``, and the core validates them, so Python and Rust can never disagree on what
+    is valid. The generalized coordinates are the curvatures ``q_i`` in 1/m (DESIGN.md §2), so
+    generalized forces are in N m^2: that fixes the units of the stiffness, area factors and
+    damping below.
 
     Parameters
     ----------
-    length : (float, float)
-        Segment lengths ``L_i`` (m), > 0.
-    mass, added_mass : (float, float)
-        Body mass (kg, > 0) and fluid added mass (kg, >= 0) lumped at each arc's centre of mass.
-    inertia : (float, float)
-        Rotational inertia about each arc's centre of mass (kg m^2), >= 0.
-    stiffness : (float, float)
-        Bending stiffness ``k_i`` (N m^3), > 0.
-    area : (float, float)
-        Area factors ``a_i`` (m^4): generalized force per unit pressure, > 0.
-    damping : ((d0, d2, d4), (d0, d2, d4))
-        The paper's diagonal damping ``d_i(q) = d0 + d2 q^2 + d4 q^4`` (eq. 2), > 0 over the
-        operating range ``|q| <= 1.5 a P_max / k``.
-    damping_model : {'diagonal', 'full_drag'}
+    length : (float, float) [m]
+        Segment lengths ``L_i``, > 0.
+    mass, added_mass : (float, float) [kg]
+        Body mass (> 0) and fluid added mass (>= 0) lumped at each arc's centre of mass.
+    inertia : (float, float) [kg m^2]
+        Rotational inertia about each arc's centre of mass, >= 0.
+    stiffness : (float, float) [N m^3]
+        Bending stiffness ``k_i`` in curvature coordinates (elastic force ``k_i q_i`` in
+        N m^2), > 0.
+    area : (float, float) [m^4]
+        Area factors ``a_i``: generalized force per unit pressure (N m^2 per Pa), > 0.
+    damping : ((float, float, float), (float, float, float)) [N s m^3, N s m^5, N s m^7]
+        One row ``(d0, d2, d4)`` per segment of the paper's diagonal damping
+        ``d_i(q) = d0 + d2 q^2 + d4 q^4`` (eq. 2), > 0 over the operating range
+        ``|q| <= 1.5 a P_max / k``.
+    drag_coefficient : float [N s/m^2]
+        Resistive-force drag per unit length ``d``, >= 0.
+    pressure_min, pressure_max : (float, float) [Pa]
+        Valve limits (gauge); ``pressure_max > pressure_min``.
+    gravity : (float, float), optional [m/s^2]
+        Gravitational acceleration in the base frame; zero disables it. Default ``(0.0, 0.0)``.
+    body_density, fluid_density : float, optional [kg/m^3]
+        Densities for buoyancy. Defaults 1030.0 and 1261.0.
+    damping_model : {'diagonal', 'full_drag'}, optional
         ``'diagonal'`` uses ``damping``; ``'full_drag'`` the coupled ``d ∫ J_sᵀ J_s ds``.
-    drag_coefficient : float
-        Resistive-force drag per unit length ``d`` (N s/m^2), >= 0.
-    pressure_min, pressure_max : (float, float)
-        Valve limits (Pa, gauge); ``pressure_max > pressure_min``.
-    gravity : (float, float)
-        Gravitational acceleration in the base frame (m/s^2); zero disables it.
-    body_density, fluid_density : float
-        Densities (kg/m^3) for buoyancy.
-    name : str
-        A label for reports.
+        Default ``'diagonal'``.
+    name : str, optional
+        A label for reports (not compared by ``==``). Default ``''``.
+
+    Raises
+    ------
+    ValueError
+        If a field has the wrong number of values, is not a real number or is outside its
+        allowed range (the message names the field).
     """
 
     length: Pair
@@ -137,6 +152,23 @@ class CiliumParams:
         area factors, drag and damping are recomputed by :meth:`from_geometry` from the default
         cilium's cross-section, materials and cavity (``CiliumGeometry()`` with that length),
         instead of keeping the 3/5-mm cilium's values. Other overrides replace fields as given.
+
+        Parameters
+        ----------
+        **overrides
+            Fields to replace, by name, in the units of :class:`CiliumParams` (e.g.
+            ``length=(4e-3, 6e-3)`` in m). With ``length``, ``damping_model`` and ``name`` are
+            passed to :meth:`from_geometry` and the other overrides applied to its result.
+
+        Returns
+        -------
+        CiliumParams
+            The default cilium with the overrides applied.
+
+        Raises
+        ------
+        ValueError
+            For an unknown field or an invalid value.
         """
         if "length" in overrides:
             from cilia.geometry import CiliumGeometry
@@ -178,15 +210,22 @@ class CiliumParams:
         Parameters
         ----------
         geometry : CiliumGeometry, optional
-            Default: the shipped default cilium's geometry.
-        damping_model : {'diagonal', 'full_drag'}
-            Which damping the model uses.
+            The cilium's geometry and materials. Default: the shipped default cilium's geometry,
+            ``CiliumGeometry()``.
+        damping_model : {'diagonal', 'full_drag'}, optional
+            Which damping the model uses. Default ``'diagonal'``.
         name : str, optional
-            A label; default: the geometry's name.
+            A label. Default: the geometry's name.
 
         Returns
         -------
         CiliumParams
+            The lumped parameters; pressure limits, gravity and densities are the geometry's.
+
+        Raises
+        ------
+        ValueError
+            If ``geometry`` is not a :class:`cilia.CiliumGeometry`.
         """
         from cilia.geometry import CiliumGeometry
 
@@ -232,7 +271,24 @@ class CiliumParams:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CiliumParams:
-        """Builds parameters from a mapping; unknown keys raise ``ValueError`` naming them."""
+        """Builds parameters from a mapping; unknown keys raise ``ValueError`` naming them.
+
+        Parameters
+        ----------
+        data : mapping of str to Any
+            Field names to values in the units of :class:`CiliumParams`, as :meth:`to_dict` returns
+            them or a TOML file holds them. Fields with a default may be omitted.
+
+        Returns
+        -------
+        CiliumParams
+            The validated parameters.
+
+        Raises
+        ------
+        ValueError
+            For unknown or missing fields (named in the message) or an invalid value.
+        """
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -250,7 +306,14 @@ class CiliumParams:
         return cls(**dict(data))
 
     def to_dict(self) -> dict[str, Any]:
-        """The parameters as plain Python values (what the core and the TOML file hold)."""
+        """The parameters as plain Python values (what the core and the TOML file hold).
+
+        Returns
+        -------
+        dict of str to Any
+            Every field by name, in the units of :class:`CiliumParams`; per-segment pairs and the
+            damping rows as lists.
+        """
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["damping"] = [list(r) for r in self.damping]
         for f in _PAIR_FIELDS:
@@ -258,7 +321,23 @@ class CiliumParams:
         return d
 
     def replace(self, **overrides: Any) -> CiliumParams:
-        """A copy with some fields replaced (validated like any other)."""
+        """A copy with some fields replaced (validated like any other).
+
+        Parameters
+        ----------
+        **overrides
+            New field values by name, in the units of :class:`CiliumParams`.
+
+        Returns
+        -------
+        CiliumParams
+            The copy.
+
+        Raises
+        ------
+        ValueError
+            For an unknown field (named in the message) or an invalid value.
+        """
         known = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(overrides) - known)
         if unknown:
@@ -266,8 +345,29 @@ class CiliumParams:
         return dataclasses.replace(self, **overrides)
 
     def scaled(self, **factors: float | tuple[float, float]) -> CiliumParams:
-        """A copy with per-segment fields multiplied by factors, e.g.
-        ``p.scaled(stiffness=(1.2, 0.9), damping=1.3)`` (for parameter-error studies)."""
+        """A copy with per-segment fields multiplied by factors (for parameter-error studies).
+
+        For example ``p.scaled(stiffness=(1.2, 0.9), damping=1.3)``.
+
+        Parameters
+        ----------
+        **factors : float or (float, float) [-]
+            Factor per field name: one number for both segments or one per segment. For
+            ``damping`` a segment's factor multiplies its whole row ``(d0, d2, d4)``; for a scalar
+            field (``drag_coefficient``, ``body_density``, ``fluid_density``) the first factor is
+            used.
+
+        Returns
+        -------
+        CiliumParams
+            The scaled copy (validated like any other).
+
+        Raises
+        ------
+        ValueError
+            For a field that cannot be scaled (``name``, ``damping_model``, unknown names), a bad
+            factor or an invalid result.
+        """
         out: dict[str, Any] = {}
         for name, factor in factors.items():
             f = (factor, factor) if not hasattr(factor, "__iter__") else factor
@@ -285,7 +385,24 @@ class CiliumParams:
 
     @classmethod
     def load(cls, path: str | Path) -> CiliumParams:
-        """Reads parameters from a TOML file."""
+        """Reads parameters from a TOML file.
+
+        Parameters
+        ----------
+        path : str or Path
+            The TOML file, e.g. one written by :meth:`save`.
+
+        Returns
+        -------
+        CiliumParams
+            The validated parameters.
+
+        Raises
+        ------
+        ValueError
+            If the file is a folder, does not exist, cannot be read, is not UTF-8 text or not
+            valid TOML, or its fields are unknown, missing or invalid.
+        """
         p = Path(path)
         if p.is_dir():
             raise ValueError(f"parameter file {p} is a folder, not a TOML file")
@@ -302,7 +419,21 @@ class CiliumParams:
         return cls.from_dict(data)
 
     def save(self, path: str | Path) -> Path:
-        """Writes the parameters as TOML (atomically: a reader never sees a partial file)."""
+        """Writes the parameters as TOML (atomically: a reader never sees a partial file).
+
+        The file starts with a comment stating the units (SI, curvatures in 1/m) and the meaning of
+        the damping rows, and loads back with :meth:`load`.
+
+        Parameters
+        ----------
+        path : str or Path
+            Where to write the file.
+
+        Returns
+        -------
+        Path
+            The path written.
+        """
         p = Path(path)
         header = (
             "# cilia cilium parameters (SI units; curvatures in 1/m).\n"
@@ -314,11 +445,30 @@ class CiliumParams:
 
     @property
     def total_length(self) -> float:
-        """``L1 + L2`` (m)."""
+        """Total length of the cilium.
+
+        ``L1 + L2``, in m.
+        """
         return self.length[0] + self.length[1]
 
     def static_curvature(self, pressure: tuple[float, float]) -> tuple[float, float]:
-        """Quasi-static curvature ``a_i P_i / k_i`` (1/m) reached at a pressure (Pa)."""
+        """Quasi-static curvature ``a_i P_i / k_i`` reached at a constant pressure.
+
+        Parameters
+        ----------
+        pressure : (float, float) [Pa]
+            Gauge pressure per segment.
+
+        Returns
+        -------
+        (float, float) [1/m]
+            The curvature of each segment where ``K q = A P`` (gravity is ignored).
+
+        Raises
+        ------
+        ValueError
+            If ``pressure`` is not two real numbers.
+        """
         p = _pair("pressure", pressure)
         return (
             self.area[0] * p[0] / self.stiffness[0],

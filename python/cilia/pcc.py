@@ -49,13 +49,17 @@ def sin_over_t(t: ArrayLike) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    t : array_like
-        Argument (rad).
+    t : array_like [rad]
+        Argument.
 
     Returns
     -------
-    ndarray
-        ``sin(t)/t`` with the limit 1 at ``t = 0``.
+    ndarray [-]
+        ``sin(t)/t`` with the limit 1 at ``t = 0``, the shape of ``t``.
+
+    Notes
+    -----
+    A Taylor series below ``|t| = 0.1``, where it is converged to about 1e-19.
     """
     t = np.asarray(t, dtype=float)
     t2 = t * t
@@ -70,13 +74,18 @@ def versine_over_t(t: ArrayLike) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    t : array_like
-        Argument (rad).
+    t : array_like [rad]
+        Argument.
 
     Returns
     -------
-    ndarray
-        ``(1 - cos t)/t`` with the limit 0 at ``t = 0``.
+    ndarray [-]
+        ``(1 - cos t)/t`` with the limit 0 at ``t = 0``, the shape of ``t``.
+
+    Notes
+    -----
+    A Taylor series below ``|t| = 0.1``; above it ``2 sin²(t/2)/t``, which avoids the
+    cancellation of the naive form for moderate ``t``.
     """
     t = np.asarray(t, dtype=float)
     t2 = t * t
@@ -92,12 +101,12 @@ def check_lengths(lengths: Sequence[float]) -> tuple[float, float]:
 
     Parameters
     ----------
-    lengths : sequence of float
-        Lengths of the base and tip segments (m).
+    lengths : sequence of float [m]
+        Lengths of the base and tip segments.
 
     Returns
     -------
-    tuple of float
+    tuple of float [m]
         ``(L1, L2)``.
 
     Raises
@@ -136,17 +145,23 @@ def tangent_angle(s: ArrayLike, q: ArrayLike, lengths: Sequence[float]) -> NDArr
 
     Parameters
     ----------
-    s : array_like, shape (M,)
-        Arclengths from the base, in ``[0, L1 + L2]`` (m).
-    q : array_like, shape (..., 2)
-        Curvatures ``(q1, q2)`` (1/m), one row per frame.
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
+    s : array_like, shape (M,) [m]
+        Arclengths from the base, in ``[0, L1 + L2]``.
+    q : array_like, shape (..., 2) [1/m]
+        Curvatures ``(q1, q2)``, one row per frame.
+    lengths : sequence of float [m]
+        Segment lengths ``(L1, L2)``.
 
     Returns
     -------
-    ndarray, shape (..., M)
-        Tangent angle (rad).
+    ndarray, shape (..., M) [rad]
+        Tangent angle: ``q1 s`` on segment 1, ``q1 L1 + q2 (s - L1)`` on segment 2.
+
+    Raises
+    ------
+    ValueError
+        If ``q`` does not have shape ``(..., 2)``, the lengths are not two finite numbers > 0, or
+        ``s`` is not a 1-d array of finite arclengths within ``[0, L1 + L2]``.
     """
     length1, length2 = check_lengths(lengths)
     q = _curvatures(q)
@@ -162,17 +177,23 @@ def points(s: ArrayLike, q: ArrayLike, lengths: Sequence[float]) -> NDArray[np.f
 
     Parameters
     ----------
-    s : array_like, shape (M,)
-        Arclengths from the base, in ``[0, L1 + L2]`` (m).
-    q : array_like, shape (..., 2)
-        Curvatures ``(q1, q2)`` (1/m), one row per frame.
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
+    s : array_like, shape (M,) [m]
+        Arclengths from the base, in ``[0, L1 + L2]``.
+    q : array_like, shape (..., 2) [1/m]
+        Curvatures ``(q1, q2)``, one row per frame.
+    lengths : sequence of float [m]
+        Segment lengths ``(L1, L2)``.
 
     Returns
     -------
-    ndarray, shape (..., M, 2)
-        Points ``(x, y)`` in the base frame (m).
+    ndarray, shape (..., M, 2) [m]
+        Points ``(x, y)`` in the base frame.
+
+    Raises
+    ------
+    ValueError
+        If ``q`` does not have shape ``(..., 2)``, the lengths are not two finite numbers > 0, or
+        ``s`` is not a 1-d array of finite arclengths within ``[0, L1 + L2]``.
     """
     length1, length2 = check_lengths(lengths)
     q = _curvatures(q)
@@ -206,19 +227,24 @@ def backbone(
 
     Parameters
     ----------
-    q : array_like, shape (..., 2)
-        Curvatures ``(q1, q2)`` (1/m).
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
+    q : array_like, shape (..., 2) [1/m]
+        Curvatures ``(q1, q2)``.
+    lengths : sequence of float [m]
+        Segment lengths ``(L1, L2)``.
     samples : int, optional
-        Number of points, >= 2.
+        Number of points, >= 2. Default 101.
 
     Returns
     -------
-    s : ndarray, shape (samples,)
-        Arclengths (m).
-    xy : ndarray, shape (..., samples, 2)
-        Points (m).
+    s : ndarray, shape (samples,) [m]
+        Arclengths, from 0 to ``L1 + L2``.
+    xy : ndarray, shape (..., samples, 2) [m]
+        Points ``(x, y)`` in the base frame.
+
+    Raises
+    ------
+    ValueError
+        If ``samples`` is not an integer >= 2, or ``q`` or the lengths are invalid.
     """
     if int(samples) != samples or samples < 2:
         raise ValueError(f"samples must be an integer >= 2, got {samples!r}")
@@ -232,15 +258,20 @@ def tip(q: ArrayLike, lengths: Sequence[float]) -> NDArray[np.float64]:
 
     Parameters
     ----------
-    q : array_like, shape (..., 2)
-        Curvatures ``(q1, q2)`` (1/m).
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
+    q : array_like, shape (..., 2) [1/m]
+        Curvatures ``(q1, q2)``.
+    lengths : sequence of float [m]
+        Segment lengths ``(L1, L2)``.
 
     Returns
     -------
-    ndarray, shape (..., 2)
-        Tip position (m).
+    ndarray, shape (..., 2) [m]
+        Tip position ``(x, y)`` in the base frame.
+
+    Raises
+    ------
+    ValueError
+        If ``q`` does not have shape ``(..., 2)`` or the lengths are not two finite numbers > 0.
     """
     length1, length2 = check_lengths(lengths)
     return points(np.array([length1 + length2]), q, (length1, length2))[..., 0, :]
