@@ -17,7 +17,41 @@ pyo3::create_exception!(
     _cilia,
     SimulationError,
     pyo3::exceptions::PyRuntimeError,
-    "A simulation stopped early (divergence, step too large, controller failure); `.partial` holds the record up to then."
+    concat!(
+        "A simulation stopped early.\n",
+        "\n",
+        "Raised by :func:`cilia.simulate` and :func:`cilia.simulate_external` when a run cannot\n",
+        "go on (divergence, a step too large, a controller failure, ...), and by\n",
+        "``cilia._cilia.Model.advance`` when the state diverges. A subclass of\n",
+        "``RuntimeError``, built from a message like it. Bad arguments raise ``ValueError``\n",
+        "instead.\n",
+        "\n",
+        "The two runners set the three attributes below; an error raised elsewhere (by\n",
+        ":func:`cilia.simulate_batch` with ``on_error='raise'``, or by ``Model.advance``)\n",
+        "carries only its message. When Ctrl-C or an exception in the ``progress`` callback\n",
+        "stops :func:`cilia.simulate`, that original exception is raised instead, with the same\n",
+        "attributes and ``kind`` ``'cancelled'``.\n",
+        "\n",
+        "Attributes\n",
+        "----------\n",
+        "partial : SimulationResult or dict\n",
+        "    The record up to the failure: a :class:`cilia.SimulationResult` from\n",
+        "    :func:`cilia.simulate` and :func:`cilia.simulate_external`, the raw record dict\n",
+        "    from the extension's ``simulate``.\n",
+        "kind : str\n",
+        "    Why the run stopped: ``'step_too_large'`` (``dt`` beyond the integrator's\n",
+        "    stability limit), ``'diverged'`` (the state became non-finite or left the\n",
+        "    divergence thresholds), ``'unstable'`` (diverged where the linearized closed loop\n",
+        "    has a growing mode: the system itself, not the step, is unstable),\n",
+        "    ``'controller'`` (the controller failed), ``'saturated'`` (a valve stayed\n",
+        "    saturated longer than ``max_saturation``), ``'model'`` (the dynamics could not be\n",
+        "    evaluated) or ``'cancelled'``; :func:`cilia.simulate_external` also uses\n",
+        "    ``'estimator'``, ``'plant'`` and ``'measurement'``.\n",
+        "recommended_dt : float or None [s]\n",
+        "    A stable step, 80% of the RK4 stability boundary at the failing state, where the\n",
+        "    step was the cause (``'step_too_large'``) or could be estimated (``'diverged'``,\n",
+        "    ``'unstable'``); ``None`` otherwise."
+    )
 );
 
 #[pymodule]
