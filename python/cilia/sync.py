@@ -47,18 +47,20 @@ __all__ = [
 class SyncResult:
     """The wave's placement in video time fitted to detected valve clicks.
 
-    Attributes
+    Made by :func:`fit_offset`; the fields are the constructor's arguments.
+
+    Parameters
     ----------
     schedule : Trapezoid
         The input wave with ``delay`` set to the fitted offset.
-    offset : float
-        Video time of the first rise start that the clicks support (s).
-    clicks : ndarray
-        Detected click times (s).
-    matched : ndarray of bool
+    offset : float [s]
+        Video time of the first rise start that the clicks support.
+    clicks : ndarray, shape (C,) [s]
+        Detected click times (sorted, finite).
+    matched : ndarray of bool, shape (C,) [-]
         Which clicks lie within ``tolerance`` of a predicted switch.
-    residuals : ndarray
-        Click time minus nearest predicted switch, for matched clicks (s).
+    residuals : ndarray [s]
+        Click time minus nearest predicted switch, for matched clicks.
     ambiguous : bool
         Whether the click pattern alone allowed more than one offset per period.
     """
@@ -72,7 +74,10 @@ class SyncResult:
 
     @property
     def rms_residual(self) -> float:
-        """RMS of the matched clicks' timing residuals (s)."""
+        """RMS of the matched clicks' timing residuals (s).
+
+        A float in seconds; NaN when no click matched.
+        """
         if self.residuals.size == 0:
             return math.nan
         return float(np.sqrt(np.mean(self.residuals**2)))
@@ -88,10 +93,10 @@ def read_audio(path: str | Path) -> tuple[NDArray[np.float64], int]:
 
     Returns
     -------
-    samples : ndarray, shape (N,)
-        Mono samples (channel mean), float, full scale [-1, 1].
-    rate : int
-        Sample rate (Hz).
+    samples : ndarray, shape (N,) [-]
+        Mono samples (channel mean), float, in full-scale units: ``[-1, 1]``.
+    rate : int [Hz]
+        Sample rate.
 
     Raises
     ------
@@ -159,15 +164,20 @@ def write_wav(path: str | Path, samples: ArrayLike, rate: int) -> Path:
     ----------
     path : str or Path
         Output file.
-    samples : array_like, shape (N,)
-        Samples; clipped to ``[-1, 1]``.
-    rate : int
-        Sample rate (Hz), > 0.
+    samples : array_like, shape (N,) [-]
+        Samples in full-scale units; clipped to ``[-1, 1]``.
+    rate : int [Hz]
+        Sample rate, > 0.
 
     Returns
     -------
     Path
-        The written file.
+        The written file (written atomically).
+
+    Raises
+    ------
+    ValueError
+        If ``rate`` is not a positive integer.
     """
     if int(rate) != rate or rate <= 0:
         raise ValueError(f"rate must be a positive integer (Hz), got {rate!r}")
@@ -200,25 +210,32 @@ def detect_clicks(
 
     Parameters
     ----------
-    samples : array_like, shape (N,)
-        Mono audio.
-    rate : int
-        Sample rate (Hz), > 0.
-    highpass : float, optional
-        High-pass corner (Hz), in ``(0, rate/2)``.
-    smoothing : float, optional
-        Envelope smoothing window (s), > 0.
-    threshold : float or None, optional
-        Envelope level of an onset, in the units of ``samples``. ``None``: robust automatic
-        level, the envelope's median plus 10 robust standard deviations (MAD) but at least a
-        quarter of the envelope's maximum, so that background noise never counts.
-    refractory : float, optional
-        Dead time after an onset (s), >= 0.
+    samples : array_like, shape (N,) [-]
+        Mono audio (full-scale units, as :func:`read_audio` returns). Fewer than 16 samples or
+        non-finite ones give no onsets.
+    rate : int [Hz]
+        Sample rate, > 0.
+    highpass : float, optional [Hz]
+        High-pass corner (4th-order Butterworth), in ``(0, rate/2)``. Default 500.
+    smoothing : float, optional [s]
+        Envelope smoothing window (causal moving average), > 0. Default 1e-3.
+    threshold : float or None, optional [-]
+        Envelope level of an onset, > 0, in the units of ``samples``. Default ``None``: robust
+        automatic level, the envelope's median plus 10 robust standard deviations (MAD) but at
+        least a quarter of the envelope's maximum, so that background noise never counts.
+    refractory : float, optional [s]
+        Dead time after an onset, >= 0. Default 0.1.
 
     Returns
     -------
-    ndarray
-        Onset times (s from the first sample), sorted.
+    ndarray [s]
+        Onset times from the first sample, sorted.
+
+    Raises
+    ------
+    ValueError
+        If ``rate``, ``highpass``, ``smoothing``, ``threshold`` or ``refractory`` is out of
+        range (the message names it).
     """
     if int(rate) != rate or rate <= 0:
         raise ValueError(f"rate must be a positive integer (Hz), got {rate!r}")
@@ -286,27 +303,33 @@ def fit_offset(
 
     Parameters
     ----------
-    clicks : array_like
-        Click times in video time (s), e.g. from :func:`detect_clicks`.
+    clicks : array_like [s]
+        Click times in video time, e.g. from :func:`detect_clicks`; non-finite ones are
+        dropped.
     schedule : Trapezoid
         The pattern; its ``delay`` is ignored.
-    tolerance : float, optional
-        Largest |click - switch| that counts as a match (s), > 0 and below half the shortest gap
-        between switches.
-    resolution : float, optional
-        Grid step of the coarse search (s), > 0.
-    curvature_times, curvatures : array_like, optional
-        Measured curvatures (N, 2) at times (N,), used to resolve a half-period ambiguity: the
-        offset whose pressure correlates best with the bending wins.
+    tolerance : float, optional [s]
+        Largest ``|click - switch|`` that counts as a match, > 0 and below half the shortest
+        gap between switches. Default 0.05.
+    resolution : float, optional [s]
+        Grid step of the coarse search, in ``(0, tolerance]``. Default 1e-3.
+    curvature_times : array_like, shape (N,), optional [s]
+        Times of the measured curvatures.
+    curvatures : array_like, shape (N, 2), optional [1/m]
+        Measured curvatures at ``curvature_times`` (NaN frames are left out), used with them to
+        resolve a half-period ambiguity: the offset whose pressure correlates best with the
+        bending wins. Without both, the first matched click is taken to open the valve.
 
     Returns
     -------
     SyncResult
+        The shifted schedule, the offset, and which clicks matched with their residuals.
 
     Raises
     ------
     ValueError
-        If fewer than two clicks are given or none matches the pattern.
+        If fewer than two clicks are given, none matches the pattern, or ``tolerance`` or
+        ``resolution`` is out of range.
     """
     clicks = np.sort(np.asarray(clicks, dtype=float).ravel())
     clicks = clicks[np.isfinite(clicks)]

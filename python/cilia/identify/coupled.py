@@ -38,21 +38,27 @@ __all__ = ["CoupledFit", "identify_coupled"]
 class CoupledFit:
     """The coupled-drag model fitted to data.
 
-    Attributes
+    Made by :func:`identify_coupled`; the fields are the constructor's arguments.
+
+    Parameters
     ----------
     params : CiliumParams
         The identified model (``damping_model='full_drag'``; its diagonal ``damping`` is the
         eq. (2) fit to the identified drag matrix's diagonal, for tools that need one).
-    ratios : dict of str to float
-        ``k1/a1, d/a1, k2/a2, d/a2`` (Pa per 1/m and Pa per 1/(m s)).
-    standard_errors : dict of str to float
+    ratios : dict of str to float [Pa m (k/a), Pa s/m^4 (d/a)]
+        ``k1/a1, d/a1, k2/a2, d/a2``: pressure per unit curvature, and the drag coefficient
+        ``d`` (N s/m^2) over the area factor.
+    standard_errors : dict of str to float [Pa m (k/a), Pa s/m^4 (d/a)]
         Their standard errors (over the rows' effective degrees of freedom).
-    r2, residual_rms : ndarray, shape (2,)
-        Of the regression per segment (Pa for the residual).
-    condition_numbers : (float, float)
+    r2 : ndarray, shape (2,) [-]
+        Coefficient of determination of the regression per segment.
+    residual_rms : ndarray, shape (2,) [Pa]
+        RMS residual of the regression per segment.
+    condition_numbers : (float, float) [-]
         Of each segment's column-scaled regressor.
     validation : Validation or None
-        The model simulated with the measured pressures.
+        The model simulated with the measured pressures (None when not asked for, or when
+        the model could not be simulated).
     """
 
     params: CiliumParams
@@ -64,7 +70,15 @@ class CoupledFit:
     validation: Validation | None
 
     def summary(self) -> str:
-        """A few lines of text: the ratios with errors, R², validation."""
+        """A few lines of text: the ratios with errors, R², validation.
+
+        Returns
+        -------
+        str
+            The ratios with their standard errors, the drag coefficient (N s/m^2), each
+            segment's R², residual RMS (Pa) and condition number, and the validation's error
+            when there is one.
+        """
         lines = ["identification (coupled-drag formulation)"]
         for name, value in self.ratios.items():
             lines.append(f"  {name:<6} = {value:.6g}  ± {self.standard_errors[name]:.3g}")
@@ -94,27 +108,40 @@ def identify_coupled(
 ) -> CoupledFit:
     """Fits ``k_i/a_i`` and the drag coefficient of the coupled drag matrix (module notes).
 
+    Per segment the pressure less ``delta_i / a_i`` (``delta = M q'' + C q' + G(q)`` from the
+    prior) is regressed on ``q_i`` and ``[U(q) q']_i``, ``U = ∫ J_sᵀ J_s ds``; the shared drag
+    coefficient then fixes ``a_2`` from the prior's ``a_1``.
+
     Parameters
     ----------
     data : IdentificationData
         Rows from :func:`~cilia.identify.identification_data`.
     prior : CiliumParams, optional
-        Lengths, masses, inertias, gravity, pressure limits and ``a_1`` (default: the shipped
-        cilium).
-    validate_model : bool
-        Simulate the identified model with the measured pressures.
-    name : str
-        Label of the identified parameters.
+        Lengths, masses, inertias, gravity, pressure limits and ``a_1``. Default: the shipped
+        cilium.
+    validate_model : bool, optional
+        Simulate the identified model with the measured pressures (:func:`validate`). Default
+        True; a model that cannot be simulated gives an :class:`IdentificationWarning` and
+        ``validation=None`` instead of an error.
+    name : str, optional
+        Label of the identified parameters. Default ``'identified cilium (coupled drag)'``.
 
     Returns
     -------
     CoupledFit
+        The identified parameters, the ratios with their standard errors, the regression's
+        statistics and the validation.
 
     Raises
     ------
     ValueError
         Bad arguments, a constant pressure, or identified ratios that are not positive (the data
         do not show a cilium that bends under pressure and is damped by the fluid).
+
+    Warns
+    -----
+    IdentificationWarning
+        When ``validate_model`` is set and the identified model cannot be simulated.
     """
     if not isinstance(data, IdentificationData):
         raise ValueError("data must be an IdentificationData (see identification_data)")

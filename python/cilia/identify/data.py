@@ -38,12 +38,23 @@ Array = NDArray[np.float64]
 class PressureRecord:
     """Measured pressures at their own times, linearly interpolated in between.
 
+    Calling the record with times returns the pressures there, shape ``(T, 2)`` (Pa); outside
+    the record's span it holds the end values, so :func:`identification_data` and
+    :meth:`IdentificationData.from_derivatives` refuse rows outside the span (no silent
+    extrapolation of measured data).
+
     Parameters
     ----------
-    time : array_like, shape (M,)
-        Strictly increasing times (s), M >= 2.
-    pressure : array_like, shape (M, 2)
-        Gauge pressures ``(P1, P2)`` (Pa), finite.
+    time : array_like, shape (M,) [s]
+        Strictly increasing, finite times, M >= 2.
+    pressure : array_like, shape (M, 2) [Pa]
+        Gauge pressures ``(P1, P2)``, finite.
+
+    Raises
+    ------
+    ValueError
+        For fewer than two times, non-finite or non-increasing times, a pressure array of the
+        wrong shape, or non-finite pressures.
     """
 
     time: Array
@@ -132,37 +143,42 @@ def _pressure_at(source: Any, times: Array) -> Array:
 class IdentificationData:
     """The rows of the regression and the measurement they come from.
 
-    Attributes
+    Made by :func:`identification_data` (derivatives from a fold or a filter) or
+    :meth:`from_derivatives` (derivatives already known); the fields are the constructor's
+    arguments.
+
+    Parameters
     ----------
-    time : ndarray, shape (N,)
-        Row times (s).
-    q, qd, qdd : ndarray, shape (N, 2)
-        Curvatures (1/m) and their first two time derivatives at the rows (from the smooth fit
-        or the filter, not the raw samples).
-    pressure : ndarray, shape (N, 2)
-        Pressures (Pa) at the rows.
+    time : ndarray, shape (N,) [s]
+        Row times.
+    q, qd, qdd : ndarray, shape (N, 2) [1/m, 1/(m s), 1/(m s^2)]
+        Curvatures and their first two time derivatives at the rows (from the smooth fit or
+        the filter, not the raw samples).
+    pressure : ndarray, shape (N, 2) [Pa]
+        Pressures at the rows.
     method : str
         How the derivatives were obtained (fold orders and period, or the filter).
-    measured_time : ndarray, shape (M,)
-        Times of the measured samples (s).
-    measured_q : ndarray, shape (M, 2)
-        The measured curvatures (1/m), NaN where a frame was not measured.
-    noise : ndarray, shape (2,)
-        RMS difference between the measured samples and the smooth curve (1/m): an estimate
-        of the measurement noise.
+    measured_time : ndarray, shape (M,) [s]
+        Times of the measured samples.
+    measured_q : ndarray, shape (M, 2) [1/m]
+        The measured curvatures, NaN where a frame was not measured.
+    noise : ndarray, shape (2,) [1/m]
+        RMS difference between the measured samples and the smooth curve: an estimate of the
+        measurement noise.
     source : object
         The pressure input (a :class:`~cilia.Trapezoid`, :class:`PressureRecord` or a
         function of times), used by the validation simulation.
-    fold : FoldResult or None
-        The fold, when the derivatives came from one.
-    dropped : int
+    fold : FoldResult or None, optional
+        The fold, when the derivatives came from one. Default None.
+    dropped : int, optional
         Measured samples that give no row (NaN, or too close to a gap for the filter).
-    effective_rows : tuple of float or None
+        Default 0.
+    effective_rows : tuple of float or None, optional [-]
         Independent values per segment among the rows, for the residual's degrees of freedom
         in the standard errors: the number of distinct phases for a fold (a phase measured in
         every cycle gives the same fitted row each time), ``N (p + 1) / w`` for a
-        Savitzky-Golay filter of order ``p`` and window ``w`` (overlapping windows); ``None``:
-        every row independent.
+        Savitzky-Golay filter of order ``p`` and window ``w`` (overlapping windows). Default
+        None: every row independent.
     """
 
     time: Array
@@ -181,11 +197,30 @@ class IdentificationData:
 
     @property
     def rows(self) -> int:
-        """Number of sample times (each gives one row per segment)."""
+        """Number of sample times.
+
+        Each sample time gives one regression row per segment (``int``, ``N``).
+        """
         return int(self.time.size)
 
     def pressure_at(self, times: ArrayLike) -> Array:
-        """The pressure input at arbitrary times (Pa), shape ``(T, 2)``."""
+        """The pressure input at arbitrary times.
+
+        Parameters
+        ----------
+        times : array_like, shape (T,) [s]
+            Times; a scalar is taken as one time.
+
+        Returns
+        -------
+        ndarray, shape (T, 2) [Pa]
+            The pressures ``(P1, P2)`` of :attr:`source` at ``times``.
+
+        Raises
+        ------
+        ValueError
+            If the pressure input fails, returns the wrong shape or non-finite values.
+        """
         return _pressure_at(self.source, np.atleast_1d(np.asarray(times, dtype=float)))
 
     @classmethod
@@ -201,12 +236,36 @@ class IdentificationData:
     ) -> IdentificationData:
         """Rows whose derivatives are already known (e.g. the cycle written by ``cilia fold``).
 
-        The rows are also the measurement the validation compares with.
+        The rows are also the measurement the validation compares with (``measured_time`` and
+        ``measured_q`` are ``time`` and ``q``, ``noise`` is zero).
+
+        Parameters
+        ----------
+        time : array_like, shape (N,) [s]
+            Row times, finite and strictly increasing.
+        q : array_like, shape (N, 2) [1/m]
+            Curvatures, finite.
+        qd : array_like, shape (N, 2) [1/(m s)]
+            Curvature rates, finite.
+        qdd : array_like, shape (N, 2) [1/(m s^2)]
+            Curvature accelerations, finite.
+        pressure : Trapezoid, PressureRecord, callable or array_like [Pa]
+            The pressure input, as for :func:`identification_data`: the wave driving the
+            valves, measured pressures at their own times (which must cover ``time``), a
+            function of times returning ``(T, 2)``, or an ``(N, 2)`` array at ``time``.
+        method : str, optional
+            How the derivatives were obtained, for the report. Default ``'given'``.
+
+        Returns
+        -------
+        IdentificationData
+            The rows, with ``fold=None`` and ``dropped=0``.
 
         Raises
         ------
         ValueError
-            For mismatched shapes, non-finite values or fewer than 16 rows.
+            For mismatched shapes, non-finite values, fewer than 16 rows, or a pressure record
+            that does not cover the rows.
         """
         t = _times(time)
         arrays = {}
@@ -285,36 +344,45 @@ def identification_data(
 
     Parameters
     ----------
-    time : array_like, shape (N,)
-        Sample times (s), finite and strictly increasing.
-    q : array_like, shape (N, 2)
-        Measured curvatures (1/m). Rows with NaN (frames the extraction could not measure) give
+    time : array_like, shape (N,) [s]
+        Sample times, finite and strictly increasing.
+    q : array_like, shape (N, 2) [1/m]
+        Measured curvatures. Rows with NaN (frames the extraction could not measure) give
         no regression row; the fold ignores them, the filter treats them as gaps.
-    pressure : Trapezoid, PressureRecord, callable or array_like
-        The pressures: the wave driving the valves, measured pressures at their own times, a
-        function of times returning ``(T, 2)`` (Pa), or an ``(N, 2)`` array at the sample times.
-    derivatives : {'fold', 'savgol'}
-        ``'fold'``: the cycles are folded into one smooth periodic Fourier fit
+    pressure : Trapezoid, PressureRecord, callable or array_like [Pa]
+        The pressures: the wave driving the valves, measured pressures at their own times
+        (which must cover the rows), a function of times returning ``(T, 2)``, or an ``(N, 2)``
+        array at the sample times.
+    derivatives : {'fold', 'savgol'}, optional
+        ``'fold'`` (default): the cycles are folded into one smooth periodic Fourier fit
         (:func:`cilia.fold.fold`) and ``q, q', q''`` are the fit's at the sample times.
         ``'savgol'``: Savitzky-Golay filtering of the raw samples (needs uniform sampling).
-    period : float, optional
-        Period for the fold (s), > 0. Default: the wave's period for a
+    period : float or None, optional [s]
+        Period for the fold, > 0. Default None: the wave's period for a
         :class:`~cilia.Trapezoid`, else inferred from the pressure's switch edges (several
         cycles: the mean distance between matching edges; a single cycle: the record's span,
         when the pressure starts and ends at the same level), else estimated from the
         curvatures' autocorrelation (at least two cycles).
-    t0 : float
-        Phase origin of the fold (s).
-    order, max_order : int
-        Fourier order of the fold (default: chosen by cross-validation up to ``max_order``).
-    window, polyorder : int
-        Savitzky-Golay window (odd, samples) and polynomial order (2 <= polyorder < window).
-        Samples within ``window // 2`` of a gap or of the record's ends give no row (the
-        filter's edge estimates of ``q''`` are poor).
+    t0 : float, optional [s]
+        Phase origin of the fold. Default 0.
+    order : int or None, optional
+        Fourier order of the fold. Default None: chosen by cross-validation up to
+        ``max_order``.
+    max_order : int, optional
+        Largest Fourier order the fold's cross-validation considers. Default 40.
+    window : int, optional
+        Savitzky-Golay window (odd, in samples), for ``'savgol'``. Default 9. Samples within
+        ``window // 2`` of a gap or of the record's ends give no row (the filter's edge
+        estimates of ``q''`` are poor).
+    polyorder : int, optional
+        Savitzky-Golay polynomial order, ``2 <= polyorder < window``. Default 3.
 
     Returns
     -------
     IdentificationData
+        One row per measured sample time that gives one (finite for the fold; away from gaps
+        and the record's ends for the filter), with ``q, q', q''``, the pressures there, the
+        noise estimate and the rows' effective number for the standard errors.
 
     Raises
     ------

@@ -60,30 +60,37 @@ def identify(
         gravity (for the buoyant gravity ``G(q)``; both in ``delta``), pressure limits, and the
         ``a_i`` used when only ratios are identified. The identified parameters keep its
         gravity and densities. Default: the shipped default cilium.
-    formulation : {'ratio', 'paper'}
-        See the module notes; ``'ratio'`` is well conditioned, ``'paper'`` is eq. (3).
-    fixed : mapping of str to float, optional
+    formulation : {'ratio', 'paper'}, optional
+        See the module notes; ``'ratio'`` (default) is well conditioned, ``'paper'`` is eq. (3).
+    fixed : mapping of str to float, optional [N m^3, N m^3 s, N m^5 s, N m^7 s, m^4]
         Parameters held at known values, by the paper's names (``'k1'``, ``'d4_2'``, ``'a1'``,
-        ...), e.g. ``{'a1': 2.98e-13, 'a2': 5.81e-14}`` from the cavity geometry, or
+        ...; ``k``, ``d0``, ``d2``, ``d4``, ``a`` in these units), e.g.
+        ``{'a1': 2.98e-13, 'a2': 5.81e-14}`` from the cavity geometry, or
         ``{'d4_1': 0, 'd4_2': 0}`` for a quadratic damping.
-    weights : array_like, shape (N,) or (N, 2), optional
+    weights : array_like, shape (N,) or (N, 2), optional [-]
         Non-negative row weights (per sample time, or per sample time and segment); rows of
-        weight 0 are left out, e.g. frames next to a valve switch.
-    estimate_scale : bool
+        weight 0 are left out, e.g. frames next to a valve switch. Default: all 1.
+    estimate_scale : bool, optional
         Ratio formulation: make ``1/a_i`` a regression coefficient (the ``delta_i`` column).
-    validate : bool
-        Simulate the identified model with the measured pressures (:func:`validate`).
-    refine : bool
+        Default False.
+    validate : bool, optional
+        Simulate the identified model with the measured pressures (:func:`validate`). Default
+        True.
+    refine : bool, optional
         Refine the ratios by output error (simulation error least squares; the areas held),
         starting from the linear fit. Costs ``~(free ratios + 1)`` simulations per iteration.
-    max_evaluations : int
-        Most optimiser iterations of the refinement, >= 1.
-    name : str
-        Label of the identified :class:`~cilia.CiliumParams`.
+        Default False.
+    max_evaluations : int, optional
+        Most optimiser iterations of the refinement, >= 1. Default 12.
+    name : str, optional
+        Label of the identified :class:`~cilia.CiliumParams`. Default ``'identified cilium'``.
 
     Returns
     -------
     IdentificationReport
+        The estimates and ratios with their standard errors, the regression, the damping and
+        coupling checks, the refinement and validation when asked for, the identified
+        parameters (None when unphysical) and the findings in words.
 
     Raises
     ------

@@ -27,19 +27,25 @@ from cilia.params import CiliumParams
 class Refinement:
     """The output-error refinement: ratios that minimise the simulation error.
 
-    Attributes
+    Made by :func:`~cilia.identify.identify` with ``refine=True`` (the report's
+    ``refinement``); the fields are the constructor's arguments.
+
+    Parameters
     ----------
-    ratios, standard_errors : dict of str to float
-        Refined ``k_i/a_i``, ``d·_i/a_i`` and their standard errors (Gauss-Newton, from the
-        Jacobian of the simulated curvatures and the residual variance).
-    initial_rms, final_rms : ndarray, shape (2,)
-        Simulation error (1/m) before and after.
+    ratios, standard_errors : dict of str to float [Pa m, Pa m s, Pa m^3 s, Pa m^5 s]
+        Refined ``k_i/a_i``, ``d0_i/a_i``, ``d2_i/a_i``, ``d4_i/a_i`` (in these units, keyed by
+        :data:`~cilia.identify.RATIO_NAMES`) and their standard errors (Gauss-Newton, from the
+        Jacobian of the simulated curvatures and the residual variance); ratios held fixed keep
+        their starting value.
+    initial_rms, final_rms : ndarray, shape (2,) [1/m]
+        Simulation error per segment before and after.
     evaluations : int
         Simulations run.
     converged : bool
         Whether the optimiser met its tolerance.
-    covariance : tuple of ndarray
+    covariance : tuple of ndarray, optional [product of the two ratios' units]
         Per segment the 4x4 covariance of ``(k, d0, d2, d4)/a`` (zero rows for fixed ones).
+        Default: zeros.
     """
 
     ratios: dict[str, float]

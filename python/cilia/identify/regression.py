@@ -82,29 +82,39 @@ COUPLING_THRESHOLD = 0.5
 class LinearFit:
     """The linear least-squares problem that was solved, and its solution.
 
-    Attributes
+    Made by :func:`~cilia.identify.identify` (the report's ``fit``); the fields are the
+    constructor's arguments. The units of the coefficients are those of the unknowns:
+    ``k_i`` in N m^3, ``d0_i, d2_i, d4_i`` in N m^3 s, N m^5 s, N m^7 s and ``a_i`` in m^4
+    (``'paper'``); ``k_i/a_i`` in Pa m, ``d0_i/a_i, d2_i/a_i, d4_i/a_i`` in Pa m s, Pa m^3 s,
+    Pa m^5 s and ``1/a_i`` in 1/m^4 (``'ratio'``).
+
+    Parameters
     ----------
     formulation : {'paper', 'ratio'}
+        Which regression was solved (module notes).
     unknowns : tuple of str
         Names of the regression coefficients, in column order: paper names (``k1``, ...) for
         ``'paper'``; ratio names (``k1/a1``, ...) and ``1/a1`` for ``'ratio'``.
-    coefficients, standard_errors : ndarray
-        The solution and its standard errors (units of the coefficients).
-    covariance : ndarray
+    coefficients, standard_errors : ndarray, shape (U,) [unit of each unknown]
+        The solution and its standard errors, in the units of the unknowns (above).
+    covariance : ndarray, shape (U, U) [product of the two unknowns' units]
         Their covariance.
     segment_of : tuple of int
         Segment (0 or 1) of each unknown.
-    lhs, fitted, residuals : ndarray, shape (N, 2)
+    lhs, fitted, residuals : ndarray, shape (N, 2) [N m^2 or Pa]
         Left-hand side per row and segment (``delta`` in N m^2 for ``'paper'``, the pressure in
         Pa for ``'ratio'``, less any fixed terms), ``Y pi`` and their difference.
-    r2 : ndarray, shape (2,)
+    r2 : ndarray, shape (2,) [-]
         Coefficient of determination per segment, ``1 - SS_res / SS_tot`` (centered).
-    residual_rms : ndarray, shape (2,)
-    condition_number : float
+    residual_rms : ndarray, shape (2,) [N m^2 or Pa]
+        RMS residual per segment (weighted), in the units of ``lhs``.
+    condition_number : float [-]
         Of the column-scaled stacked regressor.
-    segment_condition_numbers : tuple of float
-    column_scales : ndarray
-        RMS of each raw column (the scaling applied before solving).
+    segment_condition_numbers : tuple of float [-]
+        Of each segment's column-scaled regressor.
+    column_scales : ndarray, shape (U,) [unit of each column]
+        RMS of each raw column (the scaling applied before solving); a column's unit is that
+        of ``lhs`` over its unknown's.
     rows : int
         Sample times used (rows per segment).
     """
@@ -132,15 +142,17 @@ class Coupling:
 
     A richer regression adds, for segment ``i``'s row, the other segment's rate
     ``q_j' (1, q1^2, q1 q2, q2^2)`` (the off-diagonal of ``D_full``, DESIGN.md §5) and the terms
-    ``q_i' (q_j^2, q1 q2)`` that the paper drops from ``D_ii``.
+    ``q_i' (q_j^2, q1 q2)`` that the paper drops from ``D_ii``. Made by
+    :func:`~cilia.identify.identify` (the report's ``coupling``).
 
-    Attributes
+    Parameters
     ----------
-    residual_rms : ndarray, shape (2,)
-        RMS residual of the diagonal model (units of the left-hand side).
-    coupled_residual_rms : ndarray, shape (2,)
+    residual_rms : ndarray, shape (2,) [N m^2 or Pa]
+        RMS residual of the diagonal model, in the units of the left-hand side (N m^2 for
+        ``'paper'``, Pa for ``'ratio'``).
+    coupled_residual_rms : ndarray, shape (2,) [N m^2 or Pa]
         RMS residual with the coupling terms.
-    explained : ndarray, shape (2,)
+    explained : ndarray, shape (2,) [-]
         Fraction of the diagonal model's residual variance the coupling terms explain.
     detected : tuple of bool
         ``explained >= COUPLING_THRESHOLD``.

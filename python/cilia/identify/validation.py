@@ -29,24 +29,28 @@ from cilia.simulation import SimulationError, Trapezoid, simulate, simulate_batc
 class Validation:
     """The identified model simulated with the measured pressures, against the measurement.
 
-    Attributes
+    Made by :func:`validate` (and :func:`~cilia.identify.identify`); the fields are the
+    constructor's arguments.
+
+    Parameters
     ----------
-    time : ndarray, shape (M,)
-        Times of the compared samples (s).
-    measured, simulated : ndarray, shape (M, 2)
-        Curvatures (1/m).
-    rms : ndarray, shape (2,)
-        RMS difference per segment (1/m).
-    relative_rms : ndarray, shape (2,)
+    time : ndarray, shape (M,) [s]
+        Times of the compared samples.
+    measured, simulated : ndarray, shape (M, 2) [1/m]
+        Curvatures.
+    rms : ndarray, shape (2,) [1/m]
+        RMS difference per segment.
+    relative_rms : ndarray, shape (2,) [-]
         ``rms`` over the measured range (max - min) of each segment.
-    r2 : ndarray, shape (2,)
+    r2 : ndarray, shape (2,) [-]
         ``1 - SS_res / SS_tot`` per segment.
-    x0 : ndarray, shape (4,)
+    x0 : ndarray, shape (4,) [1/m, 1/m, 1/(m s), 1/(m s)]
         Initial state ``(q1, q2, q1', q2')`` of the simulation (from the smooth fit).
-    dt : float
-        Plant step used (s).
-    integrator : str
-        ``'rk4'`` (the reference) or ``'ros2'`` (:func:`validate` with ``integrator='ros2'``).
+    dt : float [s]
+        Plant step used.
+    integrator : str, optional
+        ``'rk4'`` (the reference, default) or ``'ros2'`` (:func:`validate` with
+        ``integrator='ros2'``).
     """
 
     time: Array
@@ -199,12 +203,13 @@ def _validation(simulated: Array, plan: _Plan, integrator: str = "rk4") -> Valid
 def validate(
     params: CiliumParams, data: IdentificationData, *, integrator: str = "rk4"
 ) -> Validation:
-    """Simulates ``params`` with the measured pressures and compares with the measured
-    curvatures (the paper's Fig. 3, bottom).
+    """Simulates ``params`` with the measured pressures and compares with the measurement.
 
-    The simulation starts at the first row's state (curvatures and rates of the smooth fit)
-    and runs the built-in RK4 over the measurement; the wave is used exactly when it is a
-    trapezoid, otherwise the pressures are resampled every 1 ms (held, sampled mid-interval).
+    The comparison is that of the paper's Fig. 3, bottom: simulated against measured
+    curvatures. The simulation starts at the first row's state (curvatures and rates of the
+    smooth fit) and runs the built-in RK4 over the measurement; the wave is used exactly when it
+    is a trapezoid, otherwise the pressures are resampled every 1 ms (held, sampled
+    mid-interval).
 
     Parameters
     ----------
@@ -212,7 +217,7 @@ def validate(
         The model to simulate (e.g. ``report.params``).
     data : IdentificationData
         The measurement.
-    integrator : {'rk4', 'ros2'}
+    integrator : {'rk4', 'ros2'}, optional
         ``'rk4'`` (default): RK4 on the stable step, the reference. ``'ros2'``: the stiff step
         at the 1-ms record period itself (the input held over each millisecond); on the
         default cilium's noise-free identification its curvatures are within 0.2% of the
@@ -222,11 +227,16 @@ def validate(
     Returns
     -------
     Validation
+        The measured and simulated curvatures at the measured frames, their RMS difference,
+        relative error and R² per segment, the initial state and the step used.
 
     Raises
     ------
     SimulationError
         If the model cannot be simulated stably.
+    ValueError
+        If ``params`` is not a :class:`~cilia.CiliumParams`, ``integrator`` is unknown, or the
+        measurement spans no time.
     """
     if not isinstance(params, CiliumParams):
         raise ValueError("params must be a cilia.CiliumParams")

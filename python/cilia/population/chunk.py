@@ -19,8 +19,27 @@ from cilia.simulation import Controller, TipLoop, Trapezoid, simulate_batch
 
 @dataclass(frozen=True, order=True)
 class ChunkKey:
-    """Which runs a chunk holds: plants ``[start, stop)`` at ``spreads[spread]`` under
-    ``laws[law]``, ``frequencies[frequency]`` and ``loop_sizes[loop_size]`` (indices)."""
+    """Which runs a chunk holds: a range of plants at one point of the sweep's grid.
+
+    The fields are indices into the :class:`~cilia.SweepSpec`'s grids: the chunk runs plants
+    ``[start, stop)`` at ``spreads[spread]`` under ``laws[law]``, ``frequencies[frequency]`` and
+    ``loop_sizes[loop_size]``. Keys order as tuples of their fields.
+
+    Parameters
+    ----------
+    spread : int
+        Index into ``spreads``.
+    law : int
+        Index into ``laws``.
+    frequency : int
+        Index into ``frequencies``.
+    loop_size : int
+        Index into ``loop_sizes``.
+    start : int
+        First plant of the chunk.
+    stop : int
+        One past the last plant of the chunk.
+    """
 
     spread: int
     law: int
@@ -31,7 +50,10 @@ class ChunkKey:
 
     @property
     def name(self) -> str:
-        """The chunk's file stem (unique within a sweep)."""
+        """The chunk's file stem (unique within a sweep).
+
+        A ``str`` such as ``'s000-l0-f000-a000-p000000000-000001000'``.
+        """
         return (
             f"s{self.spread:03d}-l{self.law}-f{self.frequency:03d}-a{self.loop_size:03d}-"
             f"p{self.start:09d}-{self.stop:09d}"
@@ -39,7 +61,19 @@ class ChunkKey:
 
 
 def chunk_keys(spec: SweepSpec) -> list[ChunkKey]:
-    """Every chunk of the sweep, in a fixed order."""
+    """Every chunk of the sweep, in a fixed order.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+
+    Returns
+    -------
+    list of ChunkKey
+        By spread, then law, frequency, loop size and plants, each chunk ``spec.chunk``
+        plants (the last of a grid point may hold fewer).
+    """
     keys = []
     for s in range(len(spec.spreads)):
         for law in range(len(spec.laws)):
@@ -71,14 +105,34 @@ COLUMNS = (
     "meets_spec",
     "integrator",
 )
-"""One row per (plant, law, frequency, loop size). ``area_fraction`` is the swept area over
-the design loop's (loop size 1) area in its sense of travel; ``tracking_*`` are relative to the
-desired loop's size (NaN open loop); ``saturation`` is the larger valve's saturated fraction;
+"""One row per (plant, law, frequency, loop size). ``frequency`` is in Hz, ``swept_area`` and
+``design_area`` in m^2; ``area_fraction`` is the swept area over the design loop's (loop
+size 1) area in its sense of travel; ``tracking_*`` are relative to the desired loop's size
+(NaN open loop); ``saturation`` is the larger valve's saturated fraction;
 factors of parameters the sweep does not spread are 1."""
 
 
 def run_chunk(spec: SweepSpec | dict[str, Any], key: ChunkKey) -> dict[str, np.ndarray]:
-    """The rows of chunk ``key`` as columns (:data:`COLUMNS`)."""
+    """The rows of chunk ``key`` as columns (:data:`COLUMNS`).
+
+    A pure function of the spec and the key: a chunk recomputed after a lost worker gives the
+    same rows. The open loop is the paper's trapezoid on both valves, held every control
+    period (ROS2 at that step); a closed-loop run starts at rest at the loop's phase 0 of the
+    model, the paper's law run by RK4 (at the step each plant needs), the robust law by ROS2 at
+    the control period.
+
+    Parameters
+    ----------
+    spec : SweepSpec or dict
+        The sweep, or its :meth:`~cilia.SweepSpec.to_dict` form (what a Dask task carries).
+    key : ChunkKey
+        The chunk.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One array per name of :data:`COLUMNS`, one entry per plant of the chunk.
+    """
     if not isinstance(spec, SweepSpec):
         spec = SweepSpec.from_dict(spec)
     law = spec.laws[key.law]

@@ -47,7 +47,9 @@ def _need(module: str) -> Any:
 class SweepRun:
     """What one call of :func:`sweep` did.
 
-    Attributes
+    Made by :func:`sweep`; the fields are the constructor's arguments.
+
+    Parameters
     ----------
     output : Path
         The results folder.
@@ -59,8 +61,8 @@ class SweepRun:
         Chunks already in the folder (resumed).
     remaining : int
         Chunks still missing (``max_chunks`` stopped the call early, or it was interrupted).
-    seconds : float
-        Wall time of the call (s).
+    seconds : float [s]
+        Wall time of the call.
     dashboard : str or None
         The Dask dashboard's address, when the cluster has one.
     summary : Path or None
@@ -78,7 +80,10 @@ class SweepRun:
 
     @property
     def complete(self) -> bool:
-        """Whether every chunk of the sweep is in the folder."""
+        """Whether every chunk of the sweep is in the folder.
+
+        ``True`` when :attr:`remaining` is 0.
+        """
         return self.remaining == 0
 
 
@@ -138,9 +143,28 @@ def _client(
 
 
 def local_cluster(workers: int | None = None) -> Any:
-    """The local Dask cluster a sweep runs on by default: ``workers`` single-threaded worker
-    processes (default: one per core), each Rust batch on one thread (``RAYON_NUM_THREADS=1``),
-    the dashboard on a free port. Use it as a context manager."""
+    """The local Dask cluster a sweep runs on by default.
+
+    ``workers`` single-threaded worker processes, each Rust batch on one thread
+    (``RAYON_NUM_THREADS=1``), the dashboard on a free port. Use it as a context manager.
+
+    Parameters
+    ----------
+    workers : int or None, optional
+        Worker processes, >= 1. Default None: one per core.
+
+    Returns
+    -------
+    distributed.LocalCluster
+        The cluster (started; the caller closes it).
+
+    Raises
+    ------
+    ValueError
+        If ``workers`` is not an integer >= 1.
+    ImportError
+        Without Dask distributed (the ``sweep`` extra).
+    """
     distributed = _need("distributed")
     n = workers if workers is not None else (os.cpu_count() or 1)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
@@ -165,26 +189,53 @@ def sweep(
     progress: bool | Callable[[int, int], Any] = False,
     summary: bool = True,
 ) -> SweepRun:
-    """Runs ``spec`` into the folder ``output`` on Dask (see the module notes).
+    """Runs ``spec`` into the folder ``output`` on Dask, resuming an earlier run there.
 
     Parameters
     ----------
     spec : SweepSpec
         The sweep (validated when it was made: nothing runs for a bad one).
-    output : path
+    output : str or Path
         The results folder: new or empty, or an earlier run of the same sweep (resumed).
     client : distributed.Client, optional
-        A client the caller owns (not closed here).
+        A client the caller owns (not closed here); used before ``scheduler``. Default None.
     scheduler : str, optional
-        Address of a running Dask scheduler (``tcp://host:8786``).
+        Address of a running Dask scheduler (``tcp://host:8786``). Default None: a local
+        cluster (:func:`local_cluster`), closed afterwards.
     workers : int, optional
-        Worker processes of the local cluster (default: one per core).
+        Worker processes of the local cluster. Default None: one per core.
     max_chunks : int, optional
-        Compute at most this many missing chunks in this call (a sweep in portions).
-    progress : bool or callable
-        Show a progress bar, or call ``progress(done, total)`` after each chunk.
-    summary : bool
-        Write ``summary.html`` once every chunk is in.
+        Compute at most this many missing chunks in this call (a sweep in portions), >= 1.
+        Default None: all of them.
+    progress : bool or callable, optional
+        Show a progress bar, or call ``progress(done, total)`` after each chunk. Default
+        False.
+    summary : bool, optional
+        Write ``summary.html`` once every chunk is in. Default True.
+
+    Returns
+    -------
+    SweepRun
+        What the call did: chunks computed, skipped and remaining, wall time, the dashboard's
+        address and the summary's path.
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is not a :class:`SweepSpec` or ``max_chunks`` is below 1; also (as an
+        ``OutputError``, a ``ValueError``) if ``output`` is a file, holds a different sweep,
+        or is a non-empty folder that is not a sweep's.
+    ImportError
+        Without Dask distributed and PyArrow (the ``sweep`` extra).
+
+    Notes
+    -----
+    The results folder holds ``spec.json`` (what the sweep is; a rerun must match it), one
+    Parquet file per completed chunk under ``chunks/`` (written atomically by the client as
+    each task completes, so an interrupted sweep keeps every chunk that finished), and
+    ``summary.html``. Running a sweep into a folder that already has some of its chunks
+    computes only the rest. A worker lost mid-task is replaced by Dask and its chunks are
+    recomputed (:func:`run_chunk` is pure; each task is retried up to twice).
     """
     if not isinstance(spec, SweepSpec):
         raise ValueError("spec must be a cilia.SweepSpec (SweepSpec.load(path) reads TOML)")
@@ -247,7 +298,19 @@ def sweep(
 
 
 def run_serial(spec: SweepSpec) -> dict[str, Any]:
-    """Every chunk in this process, without Dask: the reference a distributed run equals."""
+    """Every chunk in this process, without Dask: the reference a distributed run equals.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The rows of every chunk in chunk order, one array per name of
+        :data:`~cilia.population.COLUMNS`.
+    """
     import numpy as np
 
     parts = [run_chunk(spec, k) for k in chunk_keys(spec)]
@@ -255,7 +318,25 @@ def run_serial(spec: SweepSpec) -> dict[str, Any]:
 
 
 def load_results(output: str | Path) -> dict[str, Any]:
-    """The rows of every completed chunk in ``output``, as NumPy columns (in chunk order)."""
+    """The rows of every completed chunk in ``output``, as NumPy columns (in chunk order).
+
+    Parameters
+    ----------
+    output : str or Path
+        A sweep's results folder (complete or not).
+
+    Returns
+    -------
+    dict of str to ndarray
+        One array per name of :data:`~cilia.population.COLUMNS`.
+
+    Raises
+    ------
+    ValueError
+        If the folder holds no completed chunk.
+    ImportError
+        Without PyArrow (the ``sweep`` extra).
+    """
     import numpy as np
 
     pq = _need("pyarrow.parquet")

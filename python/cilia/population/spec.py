@@ -39,6 +39,8 @@ follow, :meth:`CiliumParams.default` with ``length``), so it needs the default c
 base; the other factors then scale that cilium."""
 
 DISTRIBUTIONS = ("normal", "uniform", "lognormal")
+"""How a parameter's factor is drawn (:class:`Spread`): ``1 + s w z`` (normal), ``1 + s w u``
+with ``u ~ U(-√3, √3)`` (uniform, the same standard deviation) or ``exp(s w z)`` (log-normal)."""
 LAWS = ("open_loop", "paper", "robust")
 """The laws: the paper's trapezoid, the paper's computed torque sampled at the control period,
 and the robust feed-forward + PI (cilia.Controller laws)."""
@@ -48,14 +50,46 @@ FACTOR_RANGE = (0.05, 20.0)
 
 @dataclass(frozen=True)
 class Spread:
-    """How one parameter varies from plant to plant."""
+    """How one parameter varies from plant to plant.
+
+    At relative spread ``s`` a segment's factor is ``1 + s·w·z`` (normal), ``1 + s·w·u`` with
+    ``u ~ U(−√3, √3)`` (uniform, the same standard deviation) or ``exp(s·w·z)`` (log-normal),
+    clipped to ``[0.05, 20]`` so that a wide normal spread cannot make a negative stiffness.
+
+    Parameters
+    ----------
+    distribution : {'normal', 'uniform', 'lognormal'}, optional
+        How the factors are drawn (:data:`DISTRIBUTIONS`). Default ``'normal'``.
+    weight : float, optional [-]
+        ``w``, the parameter's spread relative to the sweep's, >= 0. Default 1.
+    correlation : float, optional [-]
+        Correlation of the two segments' draws, in ``[-1, 1]``. Default 0.
+
+    Notes
+    -----
+    The values are checked when a :class:`SweepSpec` is made, not here.
+    """
 
     distribution: str = "normal"
     weight: float = 1.0
     correlation: float = 0.0
 
     def factors(self, spread: float, draws: np.ndarray) -> np.ndarray:
-        """Per-segment factors for standard-normal ``draws`` (2,) at relative ``spread``."""
+        """Per-segment factors for standard-normal ``draws`` at relative ``spread``.
+
+        Parameters
+        ----------
+        spread : float [-]
+            Relative spread ``s`` (the factors' standard deviation at weight 1).
+        draws : ndarray, shape (2,) [-]
+            Two independent standard-normal draws ``(z1, e)``; segment 2's draw is
+            ``correlation · z1 + √(1 − correlation²) · e``.
+
+        Returns
+        -------
+        ndarray, shape (2,) [-]
+            The factors of segments 1 and 2, clipped to ``[0.05, 20]``.
+        """
         z1, e = draws
         z2 = self.correlation * z1 + math.sqrt(1.0 - self.correlation**2) * e
         z = np.array([z1, z2])
@@ -76,41 +110,55 @@ class Spread:
 class SweepSpec:
     """A population sweep (TOML or Python).
 
-    Attributes
+    Every argument has a default; the values are checked when the spec is made.
+
+    Parameters
     ----------
-    base : CiliumParams
-        The cilium the population scatters around (and the controllers' model).
-    parameters : dict of str to Spread
-        Which parameters spread and how (keys from :data:`PARAMETERS`).
-    spreads : tuple of float
-        Relative spreads (standard deviation of the factors for weight 1), each >= 0.
-    plants : int
-        Plants drawn at each spread (the same draws at every spread).
-    laws : tuple of str
-        From :data:`LAWS`.
-    frequencies : tuple of float
-        Beat frequencies (cycles/s).
-    loop_sizes : tuple of float
-        Desired loop areas relative to the design loop (area ratios).
-    cycles : float
-        Simulated cycles per run; metrics over the last one.
-    control_period : float
-        Controller period (s).
-    record_period : float
-        Record period for the metrics (s).
-    spec_area : float
+    base : CiliumParams, optional
+        The cilium the population scatters around (and the controllers' model). Default: the
+        default cilium (which a ``length`` spread requires).
+    parameters : dict of str to Spread, optional
+        Which parameters spread and how (keys from :data:`PARAMETERS`). Default: stiffness,
+        area and damping, each ``Spread()``.
+    spreads : tuple of float, optional [-]
+        Relative spreads (standard deviation of the factors for weight 1), each >= 0, no
+        repeats. Default ``(0.05, 0.1, 0.2, 0.3)``.
+    plants : int, optional
+        Plants drawn at each spread (the same draws at every spread), >= 1. Default 1000.
+    laws : tuple of str, optional
+        From :data:`LAWS`, each at most once. Default: all three.
+    frequencies : tuple of float, optional [Hz]
+        Beat frequencies (cycles per second), each > 0, no repeats. Default ``(1.0,)``.
+    loop_sizes : tuple of float, optional [-]
+        Desired loop areas relative to the design loop (area ratios), each > 0, no repeats.
+        Default ``(1.0,)``.
+    cycles : float, optional [-]
+        Simulated cycles per run, > 0; metrics over the last one. Default 4.
+    control_period : float, optional [s]
+        Controller period, > 0 and <= 0.1 s (the reference integrates at most 0.128 s between
+        updates). Default 1e-3.
+    record_period : float, optional [s]
+        Record period for the metrics, a whole multiple of ``control_period``. Default 2e-3.
+    spec_area : float, optional [-]
         The spec: a plant meets it when its swept area over the last cycle is at least this
-        fraction of the design loop's area (same sense of travel).
-    max_saturation : float
-        A closed-loop run whose valve stays saturated longer than this (s) stops, and is a row
+        fraction of the design loop's area (same sense of travel), > 0. Default 0.9.
+    max_saturation : float, optional [s]
+        A closed-loop run whose valve stays saturated longer than this stops, and is a row
         with the error ``saturated`` (as :func:`cilia.simulate` does by default with 1 s);
         ``inf`` (default) runs every plant to the end and records its saturation.
-    seed : int
-        Root seed.
-    chunk : int
-        Plants per task (the unit Dask schedules and the results file of one chunk).
-    name : str
-        A label for the summary.
+    seed : int, optional
+        Root seed, >= 0; plant ``i`` draws from its own stream seeded by ``(seed, i)``.
+        Default 0.
+    chunk : int, optional
+        Plants per task (the unit Dask schedules and the results file of one chunk), >= 1.
+        Default 1000.
+    name : str, optional
+        A label for the summary. Default ``'sweep'``.
+
+    Raises
+    ------
+    ValueError
+        For any value out of range (the message names the setting).
     """
 
     base: CiliumParams = field(default_factory=CiliumParams.default)
@@ -209,7 +257,21 @@ class SweepSpec:
     # -- the population ---------------------------------------------------------------------
 
     def factors(self, spread_index: int, plant: int) -> dict[str, tuple[float, float]]:
-        """The per-segment factors of ``plant`` at ``spreads[spread_index]``."""
+        """The per-segment factors of ``plant`` at ``spreads[spread_index]``.
+
+        Parameters
+        ----------
+        spread_index : int
+            Index into :attr:`spreads`.
+        plant : int
+            Plant index; its draws come from its own stream (the same at every spread).
+
+        Returns
+        -------
+        dict of str to (float, float) [-]
+            For each spread parameter (in :data:`PARAMETERS` order) the factors of segments 1
+            and 2.
+        """
         draws = _draws(self.seed, plant, len(PARAMETERS))
         s = self.spreads[spread_index]
         out = {}
@@ -220,11 +282,43 @@ class SweepSpec:
         return out
 
     def plant(self, spread_index: int, plant: int) -> CiliumParams:
-        """Plant ``plant`` at ``spreads[spread_index]``."""
+        """Plant ``plant`` at ``spreads[spread_index]``.
+
+        Parameters
+        ----------
+        spread_index : int
+            Index into :attr:`spreads`.
+        plant : int
+            Plant index.
+
+        Returns
+        -------
+        CiliumParams
+            The base cilium with the plant's factors applied (:meth:`plant_from`).
+        """
         return self.plant_from(self.factors(spread_index, plant), plant)
 
     def plant_from(self, factors: Mapping[str, tuple[float, float]], plant: int) -> CiliumParams:
-        """The base cilium with ``factors`` (from :meth:`factors`) applied; ``plant`` names it."""
+        """The base cilium with ``factors`` (from :meth:`factors`) applied.
+
+        A ``length`` factor rebuilds the cilium from the default cilium's geometry at the
+        scaled lengths (:meth:`cilia.CiliumParams.default`); a ``mass`` factor scales the body
+        mass, the added mass and the rotational inertia together; the other factors scale
+        their fields (:meth:`cilia.CiliumParams.scaled`).
+
+        Parameters
+        ----------
+        factors : mapping of str to (float, float) [-]
+            Per-segment factors by parameter name.
+        plant : int
+            Plant index; it names the rebuilt cilium (``'<name>: plant <plant>'``) when
+            ``length`` is among the factors.
+
+        Returns
+        -------
+        CiliumParams
+            The plant.
+        """
         factors = dict(factors)
         mass = factors.pop("mass", None)
         length = factors.pop("length", None)
@@ -242,7 +336,11 @@ class SweepSpec:
 
     @property
     def runs(self) -> int:
-        """Simulations in the whole sweep."""
+        """Simulations in the whole sweep.
+
+        The product of the numbers of spreads, plants, laws, frequencies and loop sizes
+        (``int``).
+        """
         return (
             len(self.spreads)
             * self.plants
@@ -254,7 +352,14 @@ class SweepSpec:
     # -- files ------------------------------------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values (TOML/JSON-ready); :meth:`from_dict` reads it back."""
+        """Plain values (TOML/JSON-ready); :meth:`from_dict` reads it back.
+
+        Returns
+        -------
+        dict of str to object
+            Every setting, with tuples as lists, ``base`` as the cilium's own dict and each
+            spread as a dict of ``distribution``, ``weight`` and ``correlation``.
+        """
         out: dict[str, Any] = {
             f.name: getattr(self, f.name)
             for f in dataclasses.fields(self)
@@ -268,8 +373,27 @@ class SweepSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], root: Path | None = None) -> SweepSpec:
-        """From :meth:`to_dict`'s form or a TOML table. ``base`` is a table of cilium
-        parameters, a TOML file path (relative to ``root``) or absent (the default cilium)."""
+        """From :meth:`to_dict`'s form or a TOML table.
+
+        Parameters
+        ----------
+        data : mapping of str to object
+            The settings. ``base`` is a table of cilium parameters, a TOML file path (relative
+            to ``root``) or absent (the default cilium); each entry of ``parameters`` is a
+            distribution name or a table of ``distribution``, ``weight`` and ``correlation``.
+        root : Path or None, optional
+            Folder a relative ``base`` path is taken from. Default None: the current folder.
+
+        Returns
+        -------
+        SweepSpec
+            The sweep.
+
+        Raises
+        ------
+        ValueError
+            For unknown settings or keys, values of the wrong kind, or values out of range.
+        """
         d = dict(data)
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
@@ -319,7 +443,23 @@ class SweepSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> SweepSpec:
-        """Reads a sweep from a TOML file (see ``examples/sweep.toml``)."""
+        """Reads a sweep from a TOML file (see ``examples/sweep.toml``).
+
+        Parameters
+        ----------
+        path : str or Path
+            The TOML file; a relative ``base`` path in it is taken from the file's folder.
+
+        Returns
+        -------
+        SweepSpec
+            The sweep (:meth:`from_dict`).
+
+        Raises
+        ------
+        ValueError
+            If the file does not exist, is not valid TOML, or holds an invalid sweep.
+        """
         p = Path(path)
         try:
             data = tomllib.loads(p.read_text("utf-8"))

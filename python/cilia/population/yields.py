@@ -16,8 +16,25 @@ Z95 = 1.959963984540054
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson's score interval for a binomial proportion (95% by default): unlike the normal
-    approximation it stays inside [0, 1] and is sensible at 0 and ``trials`` successes."""
+    """Wilson's score interval for a binomial proportion (95% by default).
+
+    Unlike the normal approximation it stays inside [0, 1] and is sensible at 0 and ``trials``
+    successes, where its bounds are exactly 0 and 1.
+
+    Parameters
+    ----------
+    successes : int
+        Successes, ``0 <= successes <= trials``.
+    trials : int
+        Trials.
+    z : float, optional [-]
+        Two-sided normal quantile of the confidence level. Default 1.96 (95%).
+
+    Returns
+    -------
+    tuple of (float, float) [-]
+        Lower and upper bounds of the proportion; ``(nan, nan)`` for ``trials <= 0``.
+    """
     if trials <= 0:
         return (math.nan, math.nan)
     p = successes / trials
@@ -32,7 +49,29 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
 
 @dataclass(frozen=True)
 class YieldPoint:
-    """The yield of one law at one spread, frequency and loop size."""
+    """The yield of one law at one spread, frequency and loop size.
+
+    Made by :func:`yield_curves`; the fields are the constructor's arguments.
+
+    Parameters
+    ----------
+    law : str
+        The law (from :data:`~cilia.population.LAWS`).
+    frequency : float [Hz]
+        Beat frequency.
+    loop_size : float [-]
+        Desired loop area relative to the design loop.
+    spread : float [-]
+        Relative spread of the parameters.
+    plants : int
+        Plants run.
+    meeting : int
+        Plants that meet the spec.
+    failed : int
+        Runs that ended in an error (``ok`` false).
+    median_area_fraction : float [-]
+        Median swept area over the design loop's (NaN when no run gave one).
+    """
 
     law: str
     frequency: float
@@ -45,18 +84,35 @@ class YieldPoint:
 
     @property
     def fraction(self) -> float:
-        """Fraction of the plants that meet the spec."""
+        """Fraction of the plants that meet the spec.
+
+        ``meeting / plants`` (a float, NaN without plants).
+        """
         return self.meeting / self.plants if self.plants else math.nan
 
     @property
     def interval(self) -> tuple[float, float]:
-        """95% Wilson interval of :attr:`fraction`."""
+        """95% Wilson interval of :attr:`fraction`.
+
+        ``(low, high)``, floats in [0, 1] (:func:`wilson_interval`).
+        """
         return wilson_interval(self.meeting, self.plants)
 
 
 def yield_curves(rows: dict[str, Any]) -> list[YieldPoint]:
-    """One :class:`YieldPoint` per (law, frequency, loop size, spread) in ``rows``
-    (the columns of :func:`cilia.population.load_results`)."""
+    """One :class:`YieldPoint` per (law, frequency, loop size, spread) in ``rows``.
+
+    Parameters
+    ----------
+    rows : dict of str to array_like
+        The columns of :func:`cilia.population.load_results` (or
+        :func:`~cilia.population.run_serial`).
+
+    Returns
+    -------
+    list of YieldPoint
+        Sorted by law, frequency, loop size and spread.
+    """
     law = np.asarray(rows["law"]).astype(str)
     keys = sorted(
         set(zip(law, rows["frequency"], rows["loop_size"], rows["spread"], strict=True)),
@@ -105,9 +161,26 @@ class Sensitivity:
 
 
 def sensitivities(rows: dict[str, Any], spread: float | None = None) -> list[Sensitivity]:
-    """Per law, spread parameter and segment, at ``spread`` (default: the largest in
-    ``rows``); ordered by law, then by ``|effect|``, largest first. Parameters the sweep did
-    not spread are left out."""
+    """How each spread parameter of each segment moves each law's yield at one spread.
+
+    For each law and each parameter and segment the sweep spread, the yield of the plants
+    whose factor is above the median minus that of those below (signed: most effects have a
+    direction). Parameters the sweep did not spread are left out.
+
+    Parameters
+    ----------
+    rows : dict of str to array_like
+        The columns of :func:`cilia.population.load_results`.
+    spread : float or None, optional [-]
+        The relative spread to look at. Default None: the largest in ``rows``.
+
+    Returns
+    -------
+    list of Sensitivity
+        ``cilia.population.yields.Sensitivity`` records (law, parameter, segment, spread,
+        ``yield_low``, ``yield_high`` and ``effect``), ordered by law, then by ``|effect|``,
+        largest first.
+    """
     spreads = np.asarray(rows["spread"])
     s = float(spreads.max()) if spread is None else float(spread)
     law = np.asarray(rows["law"]).astype(str)
