@@ -4,9 +4,10 @@ Default (a synthetic experiment from the shipped default cilium, so that every n
 checked against a known truth):
 
 1. a *true* cilium that differs from the nominal default (manufacturing variability: stiffness
-   off by +15% / −10%, area factors by −5% / +5%, 10% more drag, and the full coupled drag
-   matrix as its damping) is driven by the paper's trapezoid and *filmed*: a rendered 640×480
-   video of six 8-s cycles at 25 fps with the valves' clicks in its audio track;
+   off by +25% / −15%, area factors by −15% / +15%, 20% more drag, and the full coupled drag
+   matrix as its damping; :func:`true_cilium`) is driven by the paper's trapezoid and
+   *filmed*: a rendered 640×480 video of six 8-s cycles at 25 fps with the valves' clicks in
+   its audio track;
 2. the video is measured (:mod:`cilia.video`), synchronised to the valves by the clicks
    (:mod:`cilia.sync`), folded (:mod:`cilia.fold`) and a model identified
    (:mod:`cilia.identify`, the pressure-regression formulation, areas from the nominal design);
@@ -50,7 +51,55 @@ __all__ = ["StudySettings", "reproduce", "true_cilium"]
 
 @dataclass(frozen=True)
 class StudySettings:
-    """What the study runs; :meth:`quick` is a smaller study for tests and a first look."""
+    """What the study runs; :meth:`quick` is a smaller study for tests and a first look.
+
+    Parameters
+    ----------
+    video_cycles : int, optional
+        Trapezoid cycles filmed in the synthetic experiment. Default 6.
+    video_size : tuple of int, optional
+        The synthetic video's ``(width, height)`` in pixels. Default ``(640, 480)``.
+    fps : float, optional [frames/s]
+        The synthetic video's frame rate. Default 25.
+    period : float, optional [s]
+        Period of the filmed trapezoid (also the period the recording is synchronised, folded
+        and identified with). Default 8.
+    lead_in : float, optional [s]
+        Time the synthetic cilium rests before the valves start. Default 1.
+    frequencies : tuple of float, optional [Hz]
+        Frequencies of the control study (:func:`cilia.experiments.frequency_sweep`). Default
+        ``(0.1, 0.25, 0.5, 0.75, 1.0)``.
+    area_ratios : tuple of float, optional [-]
+        Desired loop areas over the design loop's. Default ``(1.0, 1.1)``.
+    sweep_cycles : float, optional [-]
+        Cycles per run of the control study. Default 4.
+    spreads : tuple of float, optional [-]
+        Relative parameter spreads of the robustness study
+        (:func:`cilia.experiments.robustness_study`). Default ``(0.1, 0.2, 0.3)``.
+    robustness_samples : int, optional
+        Plants per spread of the robustness study. Default 24.
+    robustness_cycles : float, optional [-]
+        Cycles per run of the robustness study. Default 3.
+    valve_time_constants : tuple of float, optional [s]
+        Valve lags of the robustness study's extra cases. Default ``(0.01, 0.03)``.
+    seed : int, optional
+        Seed of the video's rendering and of the yield sweep; the robustness study uses
+        ``seed + 1``. Default 0.
+    name : str, optional
+        The settings' name in the report. Default ``"full"``.
+    rod : str, RodStudySettings or None, optional
+        The Cosserat-rod study: ``"default"`` (the default), ``"quick"``, explicit settings,
+        or ``None`` to leave it out (see :meth:`rod_settings`).
+    yield_plants : int, optional
+        Plants per spread of the manufacturing-yield sweep; 0 leaves it out. Default 200.
+    yield_spreads : tuple of float, optional [-]
+        Relative spreads of the yield sweep. Default ``(0.05, 0.1, 0.2, 0.3)``.
+    yield_cycles : float, optional [-]
+        Cycles per run of the yield sweep. Default 4.
+    yield_workers : int or None, optional
+        Worker processes of the yield sweep's local Dask cluster. Default ``None``: one per
+        core.
+    """
 
     video_cycles: int = 6
     video_size: tuple[int, int] = (640, 480)
@@ -74,7 +123,14 @@ class StudySettings:
 
     @classmethod
     def quick(cls) -> StudySettings:
-        """Three filmed cycles, three frequencies, one spread of 8 plants."""
+        """Three filmed cycles, three frequencies, one spread of 8 plants.
+
+        Returns
+        -------
+        StudySettings
+            Also shorter runs, one valve lag, the quick rod study and a 12-plant yield sweep;
+            named ``"quick"``.
+        """
         return cls(
             video_cycles=3,
             frequencies=(0.1, 0.5, 1.0),
@@ -90,7 +146,19 @@ class StudySettings:
         )
 
     def yield_spec(self, base: CiliumParams):
-        """The manufacturing-yield sweep of the report (``None`` without ``yield_plants``)."""
+        """The manufacturing-yield sweep of the report.
+
+        Parameters
+        ----------
+        base : CiliumParams
+            The cilium the population scatters around.
+
+        Returns
+        -------
+        SweepSpec or None
+            The sweep (in chunks of half the plants); ``None`` when :attr:`yield_plants` is 0
+            or less.
+        """
         from cilia.population import SweepSpec
 
         if self.yield_plants <= 0:
@@ -106,7 +174,19 @@ class StudySettings:
         )
 
     def rod_settings(self):
-        """The rod study's settings (``None`` to leave it out)."""
+        """The rod study's settings, from :attr:`rod`.
+
+        Returns
+        -------
+        RodStudySettings or None
+            ``None`` to leave the rod study out.
+
+        Raises
+        ------
+        ValueError
+            :attr:`rod` is not ``None``, ``"default"``, ``"quick"`` or a
+            :class:`~cilia.rod_study.RodStudySettings`.
+        """
         from cilia.rod_study import RodStudySettings
 
         if self.rod is None or isinstance(self.rod, RodStudySettings):
@@ -121,8 +201,23 @@ class StudySettings:
 
 
 def true_cilium(nominal: CiliumParams) -> CiliumParams:
-    """The default study's "real" cilium: the nominal one off by manufacturing variability,
-    with the full coupled drag matrix (which the paper's diagonal model cannot represent)."""
+    """The default study's "real" cilium: the nominal one off by manufacturing variability.
+
+    Its damping is the full coupled drag matrix, which the paper's diagonal model cannot
+    represent.
+
+    Parameters
+    ----------
+    nominal : CiliumParams
+        The nominal (design) cilium.
+
+    Returns
+    -------
+    CiliumParams
+        ``nominal`` with stiffness ×1.25 / ×0.85, area factors ×0.85 / ×1.15 (segments 1 / 2),
+        a drag coefficient ×1.2 and ``damping_model="full_drag"``, named
+        ``"true cilium (synthetic)"``.
+    """
     return nominal.scaled(stiffness=(1.25, 0.85), area=(0.85, 1.15), drag_coefficient=1.2).replace(
         damping_model="full_drag", name="true cilium (synthetic)"
     )
@@ -285,8 +380,21 @@ def reproduce(
     config : path or CiliumParams, optional
         Prior parameters (known lengths, masses, inertias, pressure limits; nominal areas).
         Default: the shipped default cilium.
-    progress : bool
-        Show a progress display over the stages.
+    progress : bool, optional
+        Show a progress display over the stages. Default ``True``.
+
+    Returns
+    -------
+    pathlib.Path
+        The report's ``index.html``.
+
+    Raises
+    ------
+    ValueError
+        ``video`` is not a file, ``config`` cannot be read, or ``output`` is refused
+        (:class:`cilia._io.OutputError`, a ``ValueError``).
+    RuntimeError
+        Identification gave no usable model.
     """
     settings = settings or StudySettings()
     if isinstance(config, CiliumParams):

@@ -42,7 +42,55 @@ __all__ = ["RodRun", "RodStudy", "RodStudySettings", "rod_study"]
 
 @dataclass(frozen=True)
 class RodStudySettings:
-    """What the rod study runs; :meth:`quick` is a smaller one."""
+    """What the rod study runs; :meth:`quick` is a smaller one.
+
+    Parameters
+    ----------
+    geometry : CiliumGeometry, optional
+        The rod's geometry, materials, fluid and valves (and the identification prior, from
+        :meth:`cilia.CiliumParams.from_geometry`). Default: the shipped default cilium's.
+    elements : tuple of int, optional
+        Rod elements per segment (see :class:`cilia.plants.RodCilium`). Default ``(12, 20)``.
+    inertia_scale : float, optional [-]
+        The rod's inertia speed-up (see :class:`cilia.plants.RodCilium`). Default 16.
+    identification_period : float, optional [s]
+        Period of the trapezoid that drives the rod for identification. Default 2.
+    identification_cycles : int, optional
+        Cycles of the identification drive: all but the last are fitted, the last is held out.
+        Default 3.
+    open_loop_period : float, optional [s]
+        Period of the paper's open-loop trapezoid, run for two cycles. Default 8.
+    frequencies : tuple of float, optional [Hz]
+        Closed-loop frequencies. Default ``(0.1, 0.5, 1.0)``.
+    cycles : tuple of float, optional [-]
+        Number of cycles of the closed-loop runs, one per frequency. Default ``(1.25, 4, 5)``.
+    camera_fps : float, optional [frames/s]
+        The real camera's frame rate (one frame late). Default 100.
+    camera_noise : float, optional [-]
+        The cameras' noise, a fraction of each segment's quasi-static range (see
+        :meth:`cilia.Sensing.camera`). Default 0.005.
+    slow_camera_fps : float, optional [frames/s]
+        Frame rate of the slow camera. Default 25.
+    slow_camera_frequency : float or None, optional [Hz]
+        The frequency of the slow camera's run; ``None`` leaves it out. Default 0.5.
+    margin : float, optional [-]
+        Reach margin of the loop's design, a fraction of the valve range (see
+        :meth:`cilia.TipLoop.design`). Default 0.1.
+    perturbation : tuple of (str, object) pairs, optional
+        Factors of :meth:`cilia.CiliumParams.scaled` that make the comparison's perturbed
+        model from the identified one. Default: stiffness ``(1.1, 0.9)``, area
+        ``(0.95, 1.05)``, drag coefficient 1.1.
+    adaptation_stiffness_error : float or None, optional [-]
+        Factor on the stiffness of the model that the adaptive run starts from; ``None``
+        leaves that run out. Default 1.3.
+    adaptation_cycles : int, optional
+        Cycles of the adaptive run, at the fastest frequency. Default 5.
+    workers : int or None, optional
+        Worker processes; ``None`` (the default) or 0: one per core, at most one per run; 1
+        runs in this process.
+    name : str, optional
+        The settings' name in the report. Default ``"full"``.
+    """
 
     geometry: CiliumGeometry = field(default_factory=CiliumGeometry)
     elements: tuple[int, int] = (12, 20)
@@ -69,7 +117,14 @@ class RodStudySettings:
 
     @classmethod
     def quick(cls) -> RodStudySettings:
-        """A coarse rod, one frequency: about 20 s on two cores."""
+        """A coarse rod, one frequency: about 20 s on two cores.
+
+        Returns
+        -------
+        RodStudySettings
+            ``(8, 12)`` elements, a 4-s open-loop trapezoid, four cycles at 1 cycle/s, no slow
+            camera and no adaptive run; named ``"quick"``.
+        """
         return cls(
             elements=(8, 12),
             inertia_scale=16.0,
@@ -85,7 +140,31 @@ class RodStudySettings:
 
 @dataclass(frozen=True)
 class RodRun:
-    """One run on the rod: what drove it and what it did."""
+    """One run on the rod: what drove it and what it did.
+
+    Parameters
+    ----------
+    label : str
+        What drove the run (e.g. ``"robust law"``, ``"open loop"``).
+    frequency : float [Hz]
+        Cycles per second of the loop or trapezoid.
+    sensing : str
+        How the controller saw the cilium (``"every ms"``, ``"100 fps"``, ...).
+    result : SimulationResult or None
+        The run's record (its partial record if it stopped); left out of ``repr``.
+    error : str or None, optional
+        Why the run stopped; ``None`` (the default) if it completed.
+    cycle_area : tuple of float, optional [-]
+        Closed loops: each cycle's swept area over the desired loop's. Default empty.
+    cycle_rms : tuple of float, optional [-]
+        Closed loops: each cycle's RMS tip error over the loop's size. Default empty.
+    wall : float, optional [s]
+        Wall-clock time the run took. Default 0.
+    plant : str, optional
+        The plant: ``"rod"`` (the default), ``"model"`` or ``"perturbed model"``.
+    law : str, optional
+        ``"robust"`` (the default), ``"paper"`` or ``"open loop"``.
+    """
 
     label: str
     frequency: float
@@ -99,7 +178,24 @@ class RodRun:
     law: str = "robust"
 
     def row(self, desired_area: float | None, size: float | None) -> dict[str, Any]:
-        """A table row: metrics over the last cycle (areas relative to the desired loop)."""
+        """A table row: metrics over the last cycle (areas relative to the desired loop).
+
+        Parameters
+        ----------
+        desired_area : float or None [m^2]
+            Signed area of the desired loop; ``None`` or 0 leaves out ``area_fraction``.
+        size : float or None [m]
+            The desired loop's size (:attr:`RodStudy.loop_size`); ``None`` or 0 leaves out
+            ``rms_error_fraction_of_size``.
+
+        Returns
+        -------
+        dict
+            ``run``, ``plant``, ``law``, ``frequency`` (Hz), ``sensing``, ``error`` and
+            ``wall_s`` (s); with metrics also ``swept_area_mm2`` (mm²), ``area_fraction``,
+            ``rms_error_fraction_of_size`` and ``saturation`` (fraction of samples, per valve);
+            for closed loops ``area_fraction_per_cycle`` and ``rms_fraction_per_cycle``.
+        """
         m = None if self.result is None else self.result.metrics
         out: dict[str, Any] = {
             "run": self.label,
@@ -125,7 +221,40 @@ class RodRun:
 
 @dataclass(frozen=True)
 class RodStudy:
-    """Everything the rod section of the report shows."""
+    """Everything the rod section of the report shows.
+
+    Parameters
+    ----------
+    settings : RodStudySettings
+        What the study ran.
+    prior : CiliumParams
+        The model prior from the rod's geometry.
+    model : CiliumParams
+        The model identified on the rod (coupled drag), which the controllers use.
+    diagonal_model : CiliumParams or None
+        The model identified with the paper's diagonal damping (ratio formulation), for
+        comparison; ``None`` if that identification failed.
+    identification : cilia.identify.CoupledFit
+        The coupled identification's fit (:func:`cilia.identify.identify_coupled`); left out
+        of ``repr``.
+    held_out_r2 : dict of str to list of float, optional [-]
+        Per model (``"coupled"``, ``"diagonal"``): the coefficient of determination of each
+        segment's curvature on the held-out cycle, simulated open loop. Default empty.
+    loop : TipLoop, optional
+        The desired loop, designed inside the model's reach at the fastest frequency; left out
+        of ``repr``.
+    runs : list of RodRun, optional
+        The closed loops with the robust law at each frequency (every-ms and camera
+        measurements, and the slow camera's run), then the open loop at each frequency.
+    open_loop : RodRun or None, optional
+        The paper's open-loop trapezoid.
+    identification_run : RodRun or None, optional
+        The identification drive.
+    comparison : list of RodRun, optional
+        Item 5 of the module notes, apart from the runs on the rod already in ``runs``.
+    adaptation : RodRun or None, optional
+        The adaptive run from a model with the wrong stiffness (item 6).
+    """
 
     settings: RodStudySettings
     prior: CiliumParams
@@ -142,11 +271,21 @@ class RodStudy:
 
     @property
     def loop_size(self) -> float:
-        """Diameter of a disc with the desired loop's area (m)."""
+        """Diameter of a disc with the desired loop's area.
+
+        A float in m: ``2 √(|area| / π)``, the scale of tracking errors.
+        """
         return 2.0 * math.sqrt(abs(self.loop.area) / math.pi)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One row per run on the rod."""
+        """One row per run on the rod.
+
+        Returns
+        -------
+        list of dict
+            :meth:`RodRun.row` of the open loop, the runs, the adaptive run and the
+            comparison's runs on the rod, against the desired loop.
+        """
         runs = [*([self.open_loop] if self.open_loop else []), *self.runs]
         if self.adaptation is not None:
             runs.append(self.adaptation)
@@ -154,8 +293,15 @@ class RodStudy:
         return [r.row(self.loop.area, self.loop_size) for r in runs]
 
     def comparison_runs(self) -> list[RodRun]:
-        """Each law on each plant at each frequency, every-ms measurements (item 5 of the
-        module notes), ordered by law, plant and frequency."""
+        """Each law on each plant at each frequency, every-ms measurements.
+
+        Item 5 of the module notes.
+
+        Returns
+        -------
+        list of RodRun
+            Ordered by law (``LAWS``), plant (``PLANTS``) and frequency.
+        """
         runs = [r for r in self.runs if r.sensing == "every ms"] + self.comparison
         laws = {name: i for i, name in enumerate(LAWS)}
         plants = {name: i for i, name in enumerate(PLANTS)}
@@ -163,8 +309,16 @@ class RodStudy:
         return sorted(runs, key=lambda r: (laws[r.law], plants[r.plant], r.frequency))
 
     def comparison_rows(self) -> list[dict[str, Any]]:
-        """The comparison as table rows: swept area over the desired loop's, RMS tip error
-        over the loop's size (closed loops), saturation, and why a run stopped."""
+        """The comparison as table rows.
+
+        Returns
+        -------
+        list of dict
+            Per run of :meth:`comparison_runs`: ``law``, ``plant``, ``frequency`` (Hz),
+            ``area_fraction`` (swept area over the desired loop's),
+            ``rms_error_fraction_of_size`` (RMS tip error over the loop's size, closed loops),
+            ``saturation`` (fraction of samples, per valve) and ``error`` (why a run stopped).
+        """
         out = []
         for r in self.comparison_runs():
             row = r.row(self.loop.area, self.loop_size)
@@ -172,8 +326,14 @@ class RodStudy:
         return out
 
     def open_loop_areas(self) -> dict[float, float]:
-        """Per frequency: the signed area (m², positive counter-clockwise like the design's
-        beat) the rod's open-loop trapezoid sweeps at that frequency."""
+        """Per frequency, the signed area the rod's open-loop trapezoid sweeps.
+
+        Returns
+        -------
+        dict of float to float [m^2]
+            Frequency (Hz) to swept area (m², positive counter-clockwise like the design's
+            beat), for the open-loop runs on the rod that have metrics.
+        """
         out = {}
         for r in self.comparison_runs():
             if r.law == "open loop" and r.plant == "rod" and r.result is not None:
@@ -183,9 +343,20 @@ class RodStudy:
         return out
 
     def loop_over_open_loop(self, per_frequency_design: bool = False) -> dict[float, float]:
-        """Per frequency: the desired loop's area over the magnitude of the rod's open-loop
-        trapezoid's at that frequency; with ``per_frequency_design``, the loop designed for
-        that frequency (:meth:`cilia.TipLoop.design`) instead of the study's one loop."""
+        """Per frequency, the desired loop's area over the rod's open-loop trapezoid's.
+
+        Parameters
+        ----------
+        per_frequency_design : bool, optional
+            Use the loop designed for that frequency (:meth:`cilia.TipLoop.design`) instead of
+            the study's one loop. Default ``False``.
+
+        Returns
+        -------
+        dict of float to float [-]
+            Frequency (Hz) to ``|desired area| / |open-loop area|`` (see
+            :meth:`open_loop_areas`; frequencies whose open loop swept no area are left out).
+        """
         import cilia
 
         out = {}
@@ -297,7 +468,29 @@ def _map(jobs: list[dict[str, Any]], workers: int | None, progress) -> list[RodR
 
 
 def rod_study(settings: RodStudySettings | None = None, *, progress=None) -> RodStudy:
-    """Runs the rod study (module notes); ``progress()`` is called after each run."""
+    """Runs the rod study (module notes).
+
+    Parameters
+    ----------
+    settings : RodStudySettings or None, optional
+        What to run. Default ``RodStudySettings()``, the full study.
+    progress : callable or None, optional
+        Called with no arguments after each run. Default ``None``.
+
+    Returns
+    -------
+    RodStudy
+        The identified models, the loop and every run.
+
+    Raises
+    ------
+    ValueError
+        ``settings.cycles`` does not give one number of cycles per frequency.
+    RuntimeError
+        The rod's identification drive failed.
+    ImportError
+        PyElastica (the ``cilia[rod]`` extra) is not installed.
+    """
     import cilia
     from cilia import identify
 

@@ -23,13 +23,26 @@ class ModelPlant:
 
     Parameters
     ----------
-    params : CiliumParams, optional
-        The simulated cilium (default: the shipped default).
-    dt : float, optional
-        Largest RK4 step (s); default: the recommended stable step at the straight pose and at
-        the design loop's start, whichever is smaller.
-    x0 : (4,) array, optional
-        State ``(q1, q2, qd1, qd2)`` after :meth:`reset` (default: straight, at rest).
+    params : CiliumParams or None, optional
+        The simulated cilium. Default: the shipped default.
+    dt : float or None, optional [s]
+        Largest RK4 step. Default: the recommended stable step at the straight pose and at the
+        design loop's start, whichever is smaller.
+    x0 : array_like, shape (4,) or None, optional [1/m, 1/m, 1/(m s), 1/(m s)]
+        State ``(q1, q2, qd1, qd2)`` after :meth:`reset`. Default: straight, at rest.
+
+    Attributes
+    ----------
+    params : CiliumParams
+        The simulated cilium.
+    dt : float [s]
+        Largest RK4 step (given or chosen).
+
+    Raises
+    ------
+    ValueError
+        ``params`` not a :class:`~cilia.CiliumParams`, ``dt`` not finite and > 0, or ``x0``
+        not four finite numbers.
 
     Notes
     -----
@@ -67,7 +80,10 @@ class ModelPlant:
 
     @property
     def state(self) -> Array:
-        """The true state ``(q1, q2, qd1, qd2)``."""
+        """The true state ``(q1, q2, qd1, qd2)``.
+
+        A copy, shape ``(4,)``: curvatures in 1/m, their rates in 1/(m s).
+        """
         return self._x.copy()
 
     def _measure(self) -> Measurement:
@@ -76,13 +92,37 @@ class ModelPlant:
         return Measurement(q=q, tip=tip, time=self._t)
 
     def reset(self) -> Measurement:
-        """Back to ``x0`` at time 0."""
+        """Back to ``x0`` at time 0.
+
+        Returns
+        -------
+        Measurement
+            The measurement at ``x0``: curvatures (1/m), PCC tip (m), time 0 s.
+        """
         self._x = self._x0.copy()
         self._t = 0.0
         return self._measure()
 
     def step(self, pressure: ArrayLike, dt: float) -> Measurement:
-        """Holds ``pressure`` (Pa) for ``dt`` seconds (RK4 steps of at most :attr:`dt`)."""
+        """Holds ``pressure`` for ``dt`` seconds (RK4 steps of at most :attr:`dt`).
+
+        Parameters
+        ----------
+        pressure : array_like, shape (2,) [Pa]
+            Gauge pressures ``(P1, P2)``, held during the step.
+        dt : float [s]
+            Duration of the step.
+
+        Returns
+        -------
+        Measurement
+            The exact curvatures (1/m), the PCC tip (m) and the time (s) at the end of the step.
+
+        Raises
+        ------
+        ValueError
+            ``pressure`` not of shape ``(2,)``.
+        """
         p = np.asarray(pressure, dtype=np.float64).ravel()
         if p.shape != (2,):
             raise ValueError(f"pressure must have shape (2,), got {np.shape(pressure)}")

@@ -34,14 +34,14 @@ Array = NDArray[np.float64]
 class Measurement:
     """What a camera sees of the cilium at one instant.
 
-    Attributes
+    Parameters
     ----------
-    q : (2,) array
-        Segment curvatures (1/m).
-    tip : (2,) array or None
-        Tip position in the base frame (m), when the plant can tell it.
-    time : float or None
-        Time stamp of the measurement (s, the run's clock); ``None``: the end of the step.
+    q : ndarray, shape (2,) [1/m]
+        Segment curvatures ``(q1, q2)``, segment 1 at the base.
+    tip : ndarray, shape (2,) or None, optional [m]
+        Tip position in the base frame, when the plant can tell it. Default ``None``.
+    time : float or None, optional [s]
+        Time stamp of the measurement on the run's clock. Default ``None``: the end of the step.
     """
 
     q: Array
@@ -51,14 +51,47 @@ class Measurement:
 
 @runtime_checkable
 class Plant(Protocol):
-    """Anything cilia can close its loop on (see the module notes)."""
+    """Anything cilia can close its loop on (see the module notes).
+
+    A structural protocol: any object with ``reset()`` and ``step(pressure, dt)`` is a plant,
+    whether or not it derives from this class (``isinstance`` checks that both methods exist).
+
+    Parameters
+    ----------
+    *args
+        Not used: a protocol cannot be instantiated itself, and a class that derives from it
+        keeps its own constructor.
+    **kwargs
+        Not used (as ``*args``).
+    """
 
     def reset(self) -> Any:
-        """Puts the cilium at rest and returns its measurement."""
+        """Puts the cilium at rest and returns its measurement.
+
+        Returns
+        -------
+        Measurement or object
+            The cilium at rest, before the run: a :class:`Measurement`, or any of the forms
+            :func:`as_measurement` accepts.
+        """
         ...
 
     def step(self, pressure: Array, dt: float) -> Any:
-        """Applies ``pressure`` (Pa) for ``dt`` seconds and returns the measurement after."""
+        """Applies ``pressure`` for ``dt`` seconds and returns the measurement after.
+
+        Parameters
+        ----------
+        pressure : ndarray, shape (2,) [Pa]
+            Gauge pressures ``(P1, P2)`` of the two valves, held during the step.
+        dt : float [s]
+            Duration of the step.
+
+        Returns
+        -------
+        Measurement or object
+            What the camera sees at the end of the step: a :class:`Measurement`, or any of
+            the forms :func:`as_measurement` accepts.
+        """
         ...
 
 
@@ -79,6 +112,23 @@ def _vector(value: Any, what: str) -> Array:
 
 def as_measurement(value: Any, what: str) -> Measurement:
     """``value`` (a plant's return) as a validated :class:`Measurement`.
+
+    Parameters
+    ----------
+    value : Measurement, mapping, tuple or array_like [1/m]
+        What a plant returned: a :class:`Measurement`; a mapping with a ``"q"`` key and
+        optional ``"tip"`` (m) and ``"time"`` (s) keys; the older ``(q, qd)`` pair, whose
+        ``qd`` is ignored; or a bare ``q``. Curvatures in 1/m, as two real numbers (shape
+        ``(2,)``, ``(1, 2)`` or ``(2, 1)``).
+    what : str
+        The call that returned ``value``, for the error messages (e.g.
+        ``"plant.step() at t = 0.25 s"``).
+
+    Returns
+    -------
+    Measurement
+        ``q`` (1/m) and ``tip`` (m, or ``None``) as finite float64 arrays of shape ``(2,)``,
+        ``time`` as a finite float (s) or ``None``.
 
     Raises
     ------

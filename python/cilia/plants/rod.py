@@ -139,24 +139,35 @@ class RodCilium:
 
     Parameters
     ----------
-    geometry : CiliumGeometry, optional
-        Geometry, materials, fluid and valves (default: the shipped default cilium's).
-    elements : (int, int)
-        Rod elements per segment, each >= 4 (default 12, 20: 0.25-mm elements on the default
-        cilium).
-    inertia_scale : float
-        Multiplies every mass and inertia (>= 1; see the module notes): 1 is the physical rod.
-    dt : float, optional
-        Rod time step (s); default: 0.7 of the stability limit (times ``√inertia_scale``).
-        A larger step than the limit is refused.
-    settings : cilia.video.ExtractionSettings, optional
-        The curvature fit's settings (margins, method), as for video; default
+    geometry : CiliumGeometry or None, optional
+        Geometry, materials, fluid and valves. Default: the shipped default cilium's.
+    elements : tuple of int, optional
+        Rod elements per segment ``(n1, n2)``, each >= 4 and at most 400 in all. Default
+        ``(12, 20)``: 0.25-mm elements on the default cilium.
+    inertia_scale : float, optional [-]
+        Multiplies every mass and inertia, in [1, 1e4] (see the module notes). Default 1: the
+        physical rod.
+    dt : float or None, optional [s]
+        Rod time step. Default: 0.7 of the stability limit :meth:`stable_step` (which grows
+        with ``√inertia_scale``). A larger step than the limit is refused.
+    settings : cilia.video.ExtractionSettings or None, optional
+        The curvature fit's settings (margins, method), as for video. Default
         ``ExtractionSettings(joint=False)`` (see the module notes).
 
     Attributes
     ----------
-    time : float
-        Simulated time since :meth:`reset` (s).
+    time : float [s]
+        Simulated time since :meth:`reset`.
+    dt : float [s]
+        The rod's time step (given or chosen).
+
+    Raises
+    ------
+    ValueError
+        A ``geometry`` that is not a :class:`~cilia.CiliumGeometry`, or ``elements``,
+        ``inertia_scale`` or ``dt`` out of range.
+    ImportError
+        PyElastica (the ``cilia[rod]`` extra) is not installed.
     """
 
     def __init__(
@@ -211,9 +222,15 @@ class RodCilium:
         return (g.body_density + g.fluid_density) * self.inertia_scale
 
     def stable_step(self) -> float:
-        """The explicit integrator's stability limit (s): the smaller of the bending-wave
-        limit ``dx²/(2√(EI/ρA))`` of the stiffest segment and the axial-wave limit
-        ``dx/√(E_w/ρ)`` (shear is slower), for the finest element."""
+        """The explicit integrator's stability limit.
+
+        Returns
+        -------
+        float [s]
+            The smaller of the bending-wave limit ``dx²/(2√(EI/ρA))`` of the stiffest segment
+            and the axial-wave limit ``dx/√(E_w/ρ)`` (shear is slower), for the finest element;
+            ``ρ`` includes the fluid's added mass and :attr:`inertia_scale`.
+        """
         g = self.geometry
         rho = self._density()
         dx = min(g.length[0] / self.elements[0], g.length[1] / self.elements[1])
@@ -348,7 +365,13 @@ class RodCilium:
 
     # --- protocol --------------------------------------------------------------------------
     def reset(self) -> Measurement:
-        """Straight and at rest, valves off, time 0."""
+        """Straight and at rest, valves off, time 0.
+
+        Returns
+        -------
+        Measurement
+            The camera's view of the rod at rest (see :meth:`measure`).
+        """
         for name, value in self._initial.items():
             getattr(self._rod, name)[...] = value
         self.time = 0.0
@@ -360,12 +383,27 @@ class RodCilium:
         self._rod.rest_kappa[1, :] = w1 * k[0] + w2 * k[1]
 
     def step(self, pressure: ArrayLike, dt: float) -> Measurement:
-        """Holds ``pressure`` (Pa) for ``dt`` seconds and returns the camera's measurement.
+        """Holds ``pressure`` for ``dt`` seconds and returns the camera's measurement.
+
+        Parameters
+        ----------
+        pressure : array_like, shape (2,) [Pa]
+            Gauge pressures ``(P1, P2)``, held during the step: each sets its segment's rest
+            curvature to the closed-form static curvature.
+        dt : float [s]
+            Duration of the step, at most ``1e4`` rod steps; it is split into equal rod steps
+            no longer than :attr:`dt`.
+
+        Returns
+        -------
+        Measurement
+            The camera's view at the end of the step (see :meth:`measure`).
 
         Raises
         ------
         ValueError
-            A pressure of the wrong shape or not finite, or ``dt`` not finite and > 0.
+            A pressure of the wrong shape or not finite, ``dt`` not finite and > 0, or ``dt``
+            longer than ``1e4`` rod steps.
         RodDiverged
             The rod's state became non-finite or stretched beyond 50% (with the time).
         """
@@ -396,7 +434,14 @@ class RodCilium:
         return self.measure()
 
     def measure(self) -> Measurement:
-        """The camera's view now: centreline-fit curvatures (1/m), the real tip (m), time."""
+        """The camera's view now.
+
+        Returns
+        -------
+        Measurement
+            The curvatures fitted to the centreline (1/m; see the module notes), the rod's real
+            tip (m) and :attr:`time` (s).
+        """
         from cilia.video import fit_segments
 
         nodes = self._rod.position_collection[:2, 1:].T
@@ -427,12 +472,18 @@ class RodCilium:
 
     @property
     def centreline(self) -> Array:
-        """The rod's centreline nodes from the base to the tip, ``(N, 2)`` (m)."""
+        """The rod's centreline nodes from the base to the tip.
+
+        A copy, shape ``(N, 2)`` with ``N = n1 + n2 + 1`` nodes, in m (base frame).
+        """
         return self._rod.position_collection[:2, 1:].T.copy()
 
     @property
     def strain(self) -> float:
-        """Largest stretch or shear strain along the rod (dimensionless)."""
+        """Largest stretch or shear strain along the rod.
+
+        A float, dimensionless: :meth:`step` raises :class:`RodDiverged` beyond 0.5.
+        """
         return float(np.abs(self._rod.sigma).max())
 
     def __repr__(self) -> str:
