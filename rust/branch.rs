@@ -5,7 +5,7 @@
 //! the branch that needs `q < 0` (negative pressure), and the tip then stands still with the
 //! valves saturated. A loop whose curvatures are known as a smooth periodic curve `q_b(φ)` on
 //! the reachable branch avoids that by construction: the reference can converge to `q_b(t)`
-//! in curvature space ([`crate::reference::branch_advance`]), where there is no singularity.
+//! in curvature space ([`crate::reference::reference_advance`]), where there is no singularity.
 //!
 //! A loop defined in curvature space *is* its branch. For a loop scaled in tip space (the
 //! paper's larger loop) or a Cartesian loop, [`fit_branch`] solves the inverse kinematics at
