@@ -582,7 +582,7 @@ def _write(rep: Report, output, summary: dict[str, Any], stages: _Stages, **c) -
     if c["synthetic"]:
         rep.note(
             "Synthetic experiment: the 'true' cilium is the shipped default cilium with its "
-            "stiffness off by +15% / -10%, its area factors by -5% / +5%, 10% more drag, and "
+            "stiffness off by +25% / -15%, its area factors by -15% / +15%, 20% more drag, and "
             "the full coupled drag matrix as its damping. Its video was rendered and then "
             "measured like a real recording, so every identified number has a known truth."
         )
