@@ -85,72 +85,83 @@ class Scene:
 
     Parameters
     ----------
-    size : tuple of int
-        ``(width, height)`` in pixels.
-    scale : float
-        Pixels per metre; the default puts the 8-mm cilium on 288 px.
-    base : tuple of float or None
-        Image position ``(u, v)`` of the centre of the cilium's base (px, ``v`` down), in the
-        rectified image. ``None`` places it 20 % of the height behind the image centre along
-        ``direction``.
-    direction : float
-        Image angle of the base tangent (model +y) in degrees, counter-clockwise from the image's
-        +u axis as seen on screen: 90 is straight up.
+    size : tuple of int [px]
+        ``(width, height)``, each >= 16. Default ``(640, 480)``.
+    scale : float [px/m]
+        Pixels per metre, > 0; the default 36e3 puts the 8-mm cilium on 288 px.
+    base : tuple of float or None [px]
+        Image position ``(u, v)`` of the centre of the cilium's base (``v`` down), in the
+        rectified image. ``None`` (default) places it 20 % of the height behind the image
+        centre along ``direction``.
+    direction : float [deg]
+        Image angle of the base tangent (model +y), counter-clockwise from the image's +u axis
+        as seen on screen: 90 (default) is straight up.
     mirror : bool
-        ``False``: the model's +x (where ``q > 0`` bends) is 90 degrees clockwise on screen from
-        the base tangent (right of an upright cilium). ``True`` mirrors it.
-    lengths : tuple of float
-        Segment lengths ``(L1, L2)`` (m); base segment first.
-    diameter : float
-        Cilium diameter (m), > 0 and less than twice the smallest radius of curvature drawn.
+        ``False`` (default): the model's +x (where ``q > 0`` bends) is 90 degrees clockwise on
+        screen from the base tangent (right of an upright cilium). ``True`` mirrors it.
+    lengths : tuple of float [m]
+        Segment lengths ``(L1, L2)``; base segment first. Default ``(3e-3, 5e-3)``.
+    diameter : float [m]
+        Cilium diameter, > 0 and less than twice the smallest radius of curvature drawn.
+        Default 1e-3.
     tip : {"round", "flat"}
-        Tip shape: a half disc beyond ``L1 + L2`` or a flat cut at ``L1 + L2``.
-    holder : tuple of float or None
-        ``(width, depth)`` of the holder block behind the base (m), drawn at the foreground grey;
-        ``None`` for none.
-    background, foreground : float
+        Tip shape: a half disc beyond ``L1 + L2`` (default) or a flat cut at ``L1 + L2``.
+    holder : tuple of float or None [m]
+        ``(width, depth)`` of the holder block behind the base, each > 0, drawn at the
+        foreground grey; ``None`` for none. Default ``(1.6e-3, 0.8e-3)``.
+    background, foreground : float [grey level]
         Grey levels of the backlight at the image centre and of the cilium, in [0, 255].
-    vignette : float
+        Defaults 205 and 40.
+    vignette : float [-]
         Fractional darkening of the backlight at the image corners, in [0, 1) (quadratic in the
-        distance from the centre: 0.6 leaves 40 % of ``background`` in the corners).
-    gradient : float
+        distance from the centre: 0.6 leaves 40 % of ``background`` in the corners). Default
+        0.25.
+    gradient : float [-]
         Fractional change of the backlight across the image width (left to right), in (-1, 1).
-    blur : float
-        Standard deviation of the Gaussian optical blur (px), >= 0.
-    noise : float
-        Standard deviation of the additive sensor noise (grey levels), >= 0.
+        Default 0.1.
+    blur : float [px]
+        Standard deviation of the Gaussian optical blur, >= 0. Default 1.
+    noise : float [grey level]
+        Standard deviation of the additive sensor noise, >= 0. Default 4.
     samples : int
-        Backbone points per segment on each edge of the drawn silhouette, >= 8.
-    substrate : float or None
+        Backbone points per segment on each edge of the drawn silhouette, >= 8. Default 60.
+    substrate : float or None [grey level]
         Grey level in [0, 255] of a substrate (or a holder wider than the frame) that fills the
         half-plane behind the base face across the whole frame, in front of the backlight and
-        behind the cilium; ``None`` for none. It is uniform (the backlight's vignette and
-        gradient do not apply to it; ``drift`` does) and may be darker than the cilium or
+        behind the cilium; ``None`` (default) for none. It is uniform (the backlight's vignette
+        and gradient do not apply to it; ``drift`` does) and may be darker than the cilium or
         brighter than the backlight. Its edge has exact area coverage.
-    substrate_tilt : float
-        Angle of the substrate's face line from the model +x axis (deg, positive toward model
-        +y), in (-45, 45); the face passes through the centre of the base.
+    substrate_tilt : float [deg]
+        Angle of the substrate's face line from the model +x axis (positive toward model +y),
+        in (-45, 45); the face passes through the centre of the base. Default 0.
     particles : int
-        Number of particles drifting in the fluid, >= 0: dark discs of radius 1.5-5 px with a
-        grey between ``foreground`` and ``background`` (as transmissions of the light behind
-        them), and every third one a bubble (a centre 15 % brighter than the light behind it
-        and a dark rim about 1 px wide). They lie behind the cilium. Their tracks are drawn from
-        a seed (:meth:`particle_states`), so a video is reproducible.
-    particle_speed : float
-        Typical particle speed (px/s), >= 0: each particle moves on a straight line at a
-        constant speed uniform in [0.5, 1.5] times this (1-3 px per frame at 25 fps by default),
+        Number of particles drifting in the fluid, >= 0 (default 0): dark discs of radius
+        1.5-5 px with a grey between ``foreground`` and ``background`` (as transmissions of the
+        light behind them), and every third one a bubble (a centre 15 % brighter than the light
+        behind it and a dark rim about 1 px wide). They lie behind the cilium. Their tracks are
+        drawn from a seed (:meth:`particle_states`), so a video is reproducible.
+    particle_speed : float [px/s]
+        Typical particle speed, >= 0: each particle moves on a straight line at a constant
+        speed uniform in [0.5, 1.5] times this (1-3 px per frame at 25 fps by default, 50),
         wrapping around the frame edges.
-    drift : float
+    drift : float [-]
         Amplitude of the slow illumination drift, in [0, 1): the backlight and the substrate
         are multiplied by ``1 + drift sin(2 pi t / drift_period)`` at frame time ``t`` (s).
-    drift_period : float
-        Period of the drift (s), > 0.
-    homography : tuple of 9 float or None
+        Default 0.
+    drift_period : float [s]
+        Period of the drift, > 0. Default 7.
+    homography : tuple of 9 float or None [-]
         Row-major 3x3 ``H`` mapping camera-image px to rectified-image px,
         ``[u', v', w']^T = H [u, v, 1]^T``, as :class:`cilia.video.Calibration` takes it (see
         :func:`perspective`); ``scale``, ``base`` and ``direction`` are in the rectified image.
-        The rectified rendering is warped to the camera image (``dst(x) = src(H x)``, bilinear,
-        replicated border) before blur and noise. ``None``: a perpendicular camera.
+        It must be invertible and keep the whole frame in front of its horizon. The rectified
+        rendering is warped to the camera image (``dst(x) = src(H x)``, bilinear, replicated
+        border) before blur and noise. ``None`` (default): a perpendicular camera.
+
+    Raises
+    ------
+    ValueError
+        If a field is out of its range.
     """
 
     size: tuple[int, int] = (640, 480)
@@ -245,7 +256,11 @@ class Scene:
 
     @property
     def base_px(self) -> tuple[float, float]:
-        """The base position in the rectified image (px), resolving the default."""
+        """The base position in the rectified image, resolving the default.
+
+        A tuple ``(u, v)`` [px]: ``base``, or, when it is ``None``, the point 20 % of the
+        height behind the image centre along ``direction``.
+        """
         if self.base is not None:
             return (float(self.base[0]), float(self.base[1]))
         width, height = self.size
@@ -257,9 +272,16 @@ class Scene:
         )
 
     def calibration(self) -> Calibration:
-        """The exact calibration of this scene (homography and substrate included), for
-        :func:`cilia.video.extract`: a substrate across the frame is a holder zone of unbounded
-        half-width whose face is tilted by ``substrate_tilt``."""
+        """The exact calibration of this scene, homography and substrate included.
+
+        For :func:`cilia.video.extract`: a substrate across the frame is a holder zone of
+        unbounded half-width whose face is tilted by ``substrate_tilt``.
+
+        Returns
+        -------
+        Calibration
+            The scene's scale, base (:attr:`base_px`), direction, geometry and homography.
+        """
         return Calibration(
             scale=self.scale,
             base=self.base_px,
@@ -274,10 +296,20 @@ class Scene:
         )
 
     def to_rectified(self, xy: ArrayLike) -> NDArray[np.float64]:
-        """Model points ``(x, y)`` (m) to rectified-image points ``(u, v)`` (px).
+        """Map model points ``(x, y)`` to rectified-image points ``(u, v)``.
 
         Without a homography the rectified image is the camera image; with one,
         ``self.calibration().to_image(xy)`` is ``H^-1`` applied to this.
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2) [m]
+            Model points (DESIGN.md §2 frame).
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [px]
+            The points in the rectified image.
         """
         xy = np.asarray(xy, dtype=float)
         angle = math.radians(self.direction)
@@ -293,15 +325,15 @@ class Scene:
 
         Parameters
         ----------
-        q : array_like, shape (2,)
-            Curvatures (1/m).
-        shrink : float
-            Inward offset of the whole outline (m), >= 0.
+        q : array_like, shape (2,) [1/m]
+            Curvatures ``(q1, q2)``.
+        shrink : float, optional [m]
+            Inward offset of the whole outline, >= 0. Default 0.
 
         Returns
         -------
-        ndarray, shape (M, 2)
-            Closed polygon (m), counter-clockwise in the model frame.
+        ndarray, shape (M, 2) [m]
+            Closed polygon, counter-clockwise in the model frame.
         """
         length1, length2 = self.lengths
         radius = self.diameter / 2.0 - shrink
@@ -334,14 +366,24 @@ class Scene:
         return np.concatenate(parts)
 
     def coverage(self, q: ArrayLike) -> NDArray[np.uint8]:
-        """Silhouette coverage per pixel of the rectified image (0 background, 255 cilium),
-        before blur.
+        """Silhouette coverage per pixel of the rectified image, before blur.
 
         Coverage is the fraction of each pixel inside the outline, by supersampling: OpenCV's
         anti-aliased polygons are biased (an edge at v = 222.3 comes out near 221.3 on one side
         and 258.6 instead of 258.3 on the other, a third of a pixel of lateral bias), which would
         be ground-truth error. The polygon is filled without anti-aliasing on a grid
-        ``_SUPERSAMPLE`` times finer over its bounding box, then averaged down (INTER_AREA).
+        ``_SUPERSAMPLE`` (8) times finer over its bounding box, then averaged down
+        (INTER_AREA).
+
+        Parameters
+        ----------
+        q : array_like, shape (2,) [1/m]
+            Curvatures ``(q1, q2)``; NaN covers only the holder (if any).
+
+        Returns
+        -------
+        ndarray of uint8, shape (height, width) [-]
+            Coverage times 255: 0 background, 255 cilium or holder.
         """
         width, height = self.size
         canvas = np.zeros((height, width), dtype=np.uint8)
@@ -409,19 +451,25 @@ class Scene:
 
         Parameters
         ----------
-        q : array_like, shape (2,)
-            Curvatures (1/m); NaN draws no cilium (only the holder).
+        q : array_like, shape (2,) [1/m]
+            Curvatures ``(q1, q2)``; NaN draws no cilium (only the holder).
         rng : numpy.random.Generator, optional
             Noise source; a fresh unseeded one when omitted.
-        time : float
-            Frame time (s): where the particles are and the phase of the drift.
-        particle_seed : int or None
+        time : float, optional [s]
+            Frame time, finite: where the particles are and the phase of the drift. Default 0.
+        particle_seed : int or None, optional
             Seed of the particles' tracks (:meth:`particle_states`); :func:`render_video` uses
-            its ``seed``. ``None`` draws fresh tracks.
+            its ``seed``. ``None`` draws fresh tracks. Default 0.
 
         Returns
         -------
-        ndarray, shape (height, width), uint8
+        ndarray of uint8, shape (height, width) [grey level]
+            The camera frame.
+
+        Raises
+        ------
+        ValueError
+            If ``time`` is not finite.
         """
         if not math.isfinite(time):
             raise ValueError(f"time must be finite (s), got {time!r}")
@@ -533,7 +581,13 @@ class Scene:
         return self._light * (1.0 - cover) + np.float32(self.substrate) * cover
 
     def lighting(self) -> NDArray[np.float32]:
-        """Backlight grey level per pixel (vignette times gradient), without drift."""
+        """Backlight grey level per pixel (vignette times gradient), without drift.
+
+        Returns
+        -------
+        ndarray of float32, shape (height, width) [grey level]
+            ``background`` times the vignette and gradient factors.
+        """
         width, height = self.size
         u = (np.arange(width, dtype=np.float32) - (width - 1) / 2.0) / (width / 2.0)
         v = (np.arange(height, dtype=np.float32) - (height - 1) / 2.0) / (height / 2.0)
@@ -542,9 +596,14 @@ class Scene:
         return (self.background * light).astype(np.float32)
 
     def substrate_coverage(self) -> NDArray[np.float32]:
-        """Fraction of each rectified-image pixel behind the substrate's face line, in [0, 1].
+        """Fraction of each rectified-image pixel behind the substrate's face line.
 
         Exact area coverage of the square pixel by the half-plane (zero without a substrate).
+
+        Returns
+        -------
+        ndarray of float32, shape (height, width) [-]
+            Covered fraction of each pixel, in [0, 1].
         """
         width, height = self.size
         if self.substrate is None:
@@ -560,14 +619,15 @@ class Scene:
 
         Parameters
         ----------
-        time : float
-            Time (s).
-        seed : int or None
-            Seed of the tracks; the same seed gives the same particles at every time.
+        time : float [s]
+            Time.
+        seed : int or None, optional
+            Seed of the tracks; the same seed gives the same particles at every time. Default
+            0; ``None`` draws fresh tracks.
 
         Returns
         -------
-        ndarray, shape (particles, 6)
+        ndarray, shape (particles, 6) [px, px, px/s, px/s, px, -]
             Per particle: rectified-image position ``u, v`` (px), velocity ``du/dt, dv/dt``
             (px/s), radius (px) and 1.0 for a bubble, 0.0 for a disc.
         """
@@ -650,18 +710,25 @@ class Scene:
 
         Parameters
         ----------
-        pattern : tuple of int
+        pattern : tuple of int, optional
             Inner corners ``(columns, rows)``, each >= 2, as :func:`cv2.findChessboardCorners`
             takes them: the board has ``(columns + 1) x (rows + 1)`` squares, the top-left one
-            dark.
-        square : float, optional
-            Side of a square (m); by default the board spans about 60 % of the frame.
+            dark. Default ``(9, 6)``.
+        square : float or None, optional [m]
+            Side of a square, > 0, small enough for the board to fit in the frame; by default
+            (``None``) the board spans about 60 % of the frame.
         rng : numpy.random.Generator, optional
             Noise source; a fresh unseeded one when omitted.
 
         Returns
         -------
-        ndarray, shape (height, width), uint8
+        ndarray of uint8, shape (height, width) [grey level]
+            The camera frame of the target.
+
+        Raises
+        ------
+        ValueError
+            If ``pattern`` or ``square`` is out of range.
         """
         columns, rows, side = self._board(pattern, square)
         width, height = self.size
@@ -687,15 +754,15 @@ class Scene:
 
         Parameters
         ----------
-        pattern : tuple of int
-            Inner corners ``(columns, rows)``.
-        square : float, optional
-            Side of a square (m); the same default as :meth:`target_image`.
+        pattern : tuple of int, optional
+            Inner corners ``(columns, rows)``. Default ``(9, 6)``.
+        square : float or None, optional [m]
+            Side of a square; the same default as :meth:`target_image`.
 
         Returns
         -------
-        ndarray, shape (columns * rows, 2)
-            Camera-image ``(u, v)`` (px, pixel centres at integers), row by row from the top-left
+        ndarray, shape (columns * rows, 2) [px]
+            Camera-image ``(u, v)`` (pixel centres at integers), row by row from the top-left
             corner of the rectified board, left to right: the order in which
             :func:`cv2.findChessboardCorners` returns them for a board seen upright (it may
             return them reversed for a board turned by about 180 degrees).
@@ -734,29 +801,29 @@ class Scene:
 class RenderResult:
     """Ground truth of a rendered video.
 
-    Attributes
+    Parameters
     ----------
     path : Path
         The video file.
-    times : ndarray, shape (N,)
-        Frame times (s), ``frame / fps``.
-    q : ndarray, shape (N, 2)
-        True curvatures per frame (1/m); NaN where the cilium was not drawn.
-    fps : float
-        Frame rate (Hz).
+    times : ndarray, shape (N,) [s]
+        Frame times, ``frame / fps``.
+    q : ndarray, shape (N, 2) [1/m]
+        True curvatures per frame; NaN where the cilium was not drawn.
+    fps : float [Hz]
+        Frame rate.
     scene : Scene
         Camera, lighting and cilium.
     calibration : Calibration
         Exact pixel scale and base pose, for the extractor.
-    clicks : ndarray
-        Valve click times written to the audio track (s); empty without audio.
-    audio_path : Path or None
-        The WAV file, the video itself when muxed, or ``None``.
-    exposure : float
-        Exposure time of each frame (s); 0 for instantaneous frames.
-    particle_seed : int or None
-        Seed of the particles' tracks (:meth:`Scene.particle_states`); ``None`` without
-        particles.
+    clicks : ndarray, optional [s]
+        Valve click times written to the audio track; empty (default) without audio.
+    audio_path : Path or None, optional
+        The WAV file, the video itself when muxed, or ``None`` (default).
+    exposure : float, optional [s]
+        Exposure time of each frame; 0 (default) for instantaneous frames.
+    particle_seed : int or None, optional
+        Seed of the particles' tracks (:meth:`Scene.particle_states`); ``None`` (default)
+        without particles.
     """
 
     path: Path
@@ -787,22 +854,28 @@ def realistic_trajectory(
 
     Parameters
     ----------
-    times : array_like, shape (N,)
-        Increasing times (s), >= 0.
+    times : array_like, shape (N,) [s]
+        Increasing times, >= 0.
     schedule : Trapezoid, optional
         Pressure timing; ``Trapezoid()`` when omitted (its amplitude is ignored: the peak
         bending is ``bending``).
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
-    bending : sequence of float
-        Peak bending angles ``q_i L_i`` (rad); negative bends toward -x.
-    time_constants : sequence of float
-        Lags ``tau_i`` (s), > 0.
+    lengths : sequence of float, optional [m]
+        ``(L1, L2)``. Default ``(3e-3, 5e-3)``.
+    bending : sequence of float, optional [rad]
+        Peak bending angles ``q_i L_i``; negative bends toward -x. Default ``(1.92, 1.92)``.
+    time_constants : sequence of float, optional [s]
+        Lags ``tau_i``, > 0. Default ``(0.08, 0.04)``.
 
     Returns
     -------
-    ndarray, shape (N, 2)
-        Curvatures (1/m).
+    ndarray, shape (N, 2) [1/m]
+        Curvatures ``(q1, q2)`` at ``times``.
+
+    Raises
+    ------
+    ValueError
+        If ``times`` is empty, not increasing or negative, or ``bending`` or
+        ``time_constants`` is not two finite numbers (lags > 0).
     """
     times = np.asarray(times, dtype=float)
     if times.ndim != 1 or times.size == 0 or not np.all(np.isfinite(times)):
@@ -850,25 +923,31 @@ def click_track(
 
     Parameters
     ----------
-    clicks : array_like
-        Click times (s).
-    duration : float
-        Track length (s), > 0.
-    rate : int
-        Sample rate (Hz), > 0.
-    level, noise : float
-        Click peak and background noise standard deviation, relative to full scale.
-    frequency : float
-        Tone of the click (Hz).
-    decay : float
-        Decay time constant (s), > 0.
-    seed : int or None
-        Noise seed.
+    clicks : array_like [s]
+        Click times; a click whose first sample falls outside the track is left out.
+    duration : float [s]
+        Track length, > 0.
+    rate : int, optional [Hz]
+        Sample rate, > 0. Default 44100.
+    level, noise : float, optional [-]
+        Click peak and background noise standard deviation, relative to full scale. Defaults
+        0.5 and 0.005.
+    frequency : float, optional [Hz]
+        Tone of the click. Default 3000.
+    decay : float, optional [s]
+        Decay time constant, > 0. Default 4e-3.
+    seed : int or None, optional
+        Noise seed. Default 0.
 
     Returns
     -------
-    ndarray, shape (round(duration * rate),)
-        Samples in [-1, 1].
+    ndarray, shape (round(duration * rate),) [-]
+        Samples relative to full scale, clipped to [-1, 1].
+
+    Raises
+    ------
+    ValueError
+        If ``duration``, ``rate`` or ``decay`` is not > 0.
     """
     if not (math.isfinite(duration) and duration > 0.0):
         raise ValueError(f"duration must be finite and > 0 (s), got {duration!r}")
@@ -909,24 +988,30 @@ def perspective(
 
     Parameters
     ----------
-    tilt_deg : float
-        Tilt (deg), in (-45, 45). Positive turns the plane's +u side (``axis="u"``) or +v side
+    tilt_deg : float [deg]
+        Tilt, in (-45, 45). Positive turns the plane's +u side (``axis="u"``) or +v side
         (``axis="v"``) away from the camera, where it looks smaller.
-    axis : {"u", "v"}
-        Image axis the plane turns about: ``"u"`` the vertical one (the tilt foreshortens u),
-        ``"v"`` the horizontal one.
-    size : tuple of int
-        ``(width, height)`` of the image (px); the axis passes through its centre.
-    focal : float, optional
-        Focal length (px) and distance to the plane along the optical axis; the image width when
-        omitted.
+    axis : {"u", "v"}, optional
+        Image axis the plane turns about: ``"u"`` (default) the vertical one (the tilt
+        foreshortens u), ``"v"`` the horizontal one.
+    size : tuple of int, optional [px]
+        ``(width, height)`` of the image; the axis passes through its centre. Default
+        ``(640, 480)``.
+    focal : float or None, optional [px]
+        Focal length and distance to the plane along the optical axis, > 0; the image width
+        when omitted.
 
     Returns
     -------
-    tuple of 9 float
+    tuple of 9 float [-]
         Row-major ``H`` from camera-image px to rectified-image px, normalised to
         ``H[2, 2] = 1``, for :attr:`Scene.homography` and
         :attr:`cilia.video.Calibration.homography`.
+
+    Raises
+    ------
+    ValueError
+        If an argument is out of range.
     """
     if not (-45.0 < tilt_deg < 45.0):
         raise ValueError(f"tilt_deg must be an angle in (-45, 45) (deg), got {tilt_deg!r}")
@@ -973,29 +1058,31 @@ def render_video(
     path : str or Path
         Output video; the container follows the suffix (``.mp4``: MPEG-4 part 2, ``.avi``:
         Motion-JPEG, ``.mkv``: lossless FFV1) unless ``codec`` is given.
-    q : array_like, shape (N, 2)
-        Curvatures per frame (1/m); a row with NaN draws no cilium (only the holder).
-    fps : float
-        Frame rate (Hz), > 0.
+    q : array_like, shape (N, 2) [1/m]
+        Curvatures per frame, N >= 1; a row with NaN draws no cilium (only the holder).
+    fps : float, optional [Hz]
+        Frame rate, > 0. Default 25.
     scene : Scene, optional
         Camera, lighting and cilium; ``Scene()`` when omitted.
     schedule : Trapezoid, optional
         Valve timing for the click track (its ``delay`` is the video time of the first rise).
         Required unless ``audio == "none"``.
-    audio : {"none", "wav", "mux"}
-        ``"wav"`` writes ``<path>.wav`` beside the video; ``"mux"`` muxes the clicks into the
-        video container with PyAV (AAC in .mp4/.mov, 16-bit PCM in .avi/.mkv), falling back
-        to the WAV with a RuntimeWarning if the container refuses (``audio_path`` says which).
-    audio_rate : int
-        Audio sample rate (Hz).
+    audio : {"none", "wav", "mux"}, optional
+        ``"none"`` (default) writes no audio; ``"wav"`` writes ``<path>.wav`` beside the
+        video; ``"mux"`` muxes the clicks into the video container with PyAV (AAC in
+        .mp4/.mov, 16-bit PCM in .avi/.mkv), falling back to the WAV with a RuntimeWarning if
+        the container refuses (``audio_path`` says which).
+    audio_rate : int, optional [Hz]
+        Audio sample rate. Default 44100.
     codec : str, optional
-        FourCC for ``cv2.VideoWriter``.
-    seed : int or None
+        FourCC for ``cv2.VideoWriter``; by default the one of the suffix.
+    seed : int or None, optional
         Seed of the sensor noise and of the particles' tracks (frame ``k`` without noise is
-        ``scene.image(q[k], time=k / fps, particle_seed=seed)``).
-    exposure : float
-        Exposure time (s), in [0, 1 / fps]. With ``exposure > 0`` each frame integrates the
-        light over ``[t - exposure / 2, t + exposure / 2]`` around its time ``t``: the mean of
+        ``scene.image(q[k], time=k / fps, particle_seed=seed)``). Default 0.
+    exposure : float, optional [s]
+        Exposure time, in [0, 1 / fps]; 0 (default) for instantaneous frames. With
+        ``exposure > 0`` each frame integrates the light over
+        ``[t - exposure / 2, t + exposure / 2]`` around its time ``t``: the mean of
         ``subframes`` renderings at the midpoints of equal sub-intervals (coverage and light
         averaged before blur and noise), the cilium following ``trajectory``.
     trajectory : callable, optional
@@ -1003,12 +1090,14 @@ def render_video(
         before 0 are evaluated at 0), e.g. ``lambda t: realistic_trajectory(t, schedule)``.
         Required when ``exposure > 0``, unused otherwise; ``q`` stays the ground truth at the
         frame times and should be ``trajectory(times)``.
-    subframes : int
-        Renderings per frame when ``exposure > 0``, >= 1.
+    subframes : int, optional
+        Renderings per frame when ``exposure > 0``, >= 1. Default 8.
 
     Returns
     -------
     RenderResult
+        The file, the frame times, the true curvatures, the scene and its exact calibration,
+        and the audio written.
 
     Raises
     ------

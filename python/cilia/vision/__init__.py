@@ -26,7 +26,12 @@ Where this differs from the paper and why:
 Failures never raise mid-run: a frame where the cilium is not found or the fit is poor gets
 NaN curvatures and :class:`FrameFlag` flags, and the run's :class:`ExtractionSummary` counts them.
 Rows are streamed to a temporary CSV that is moved into place at the end; an interrupted run
-leaves what it measured in ``<output>.partial.csv``.
+leaves what it measured in ``<output>.partial.csv``. The CSV's header is ``CSV_COLUMNS``:
+``frame, time_s, q1_per_m, q2_per_m, rms1_m, rms2_m, points1, points2, length_ratio, flags``,
+that is the frame index, its time [s], the curvatures ``(q1, q2)`` [1/m], each segment's RMS
+distance to its arc [m], the centerline points per segment, the measured over the calibrated
+centerline length [-], and the frame's :class:`FrameFlag` names joined by ``|`` (empty when
+measured). :func:`read_curvatures` reads such a file back.
 
 The package has one module per concept: :mod:`~cilia.vision.calibration` (scale, base pose,
 homography; the estimate from a straight frame), :mod:`~cilia.vision.support` (uneven light and
@@ -34,8 +39,8 @@ a substrate under the cilium, in that frame), :mod:`~cilia.vision.target` (homog
 from a chessboard or a ruler), :mod:`~cilia.vision.backlight` (the backlight as a smooth surface),
 :mod:`~cilia.vision.region` (where in a frame
 the cilium can be: no hand-drawn ROI, substrates and holders of any width cut away),
-:mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline), :mod:`~cilia.vision.
-centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),
+:mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline),
+:mod:`~cilia.vision.centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),
 :mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.refine` (the base pose refined
 across frames), :mod:`~cilia.vision.reader` (video files), :mod:`~cilia.vision.extraction` (the
 run over a video) and :mod:`~cilia.vision.tracker` (the live tracker). :mod:`cilia.video`

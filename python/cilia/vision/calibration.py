@@ -27,36 +27,48 @@ class Calibration:
 
     Parameters
     ----------
-    scale : float
+    scale : float [px/m]
         Pixels per metre, > 0.
-    base : tuple of float
-        Image position ``(u, v)`` of the centre of the cilium's base (px).
-    direction : float
-        Image angle of the base tangent (model +y), degrees counter-clockwise from +u as seen on
-        screen (so 90 is straight up even though ``v`` points down).
-    lengths : tuple of float
-        ``(L1, L2)`` (m), base segment first.
-    diameter : float
-        Cilium diameter (m), > 0.
+    base : tuple of float [px]
+        Image position ``(u, v)`` of the centre of the cilium's base.
+    direction : float [deg]
+        Image angle of the base tangent (model +y), counter-clockwise from +u as seen on screen
+        (so 90 is straight up even though ``v`` points down). Default 90.
+    lengths : tuple of float [m]
+        ``(L1, L2)``, base segment first. Default ``(3e-3, 5e-3)``.
+    diameter : float [m]
+        Cilium diameter, > 0. Default 1e-3.
     mirror : bool
-        ``False``: model +x is 90 degrees clockwise on screen from the base tangent (right of an
-        upright cilium). ``True`` when the camera sees the cilium from the other side.
+        ``False`` (default): model +x is 90 degrees clockwise on screen from the base tangent
+        (right of an upright cilium). ``True`` when the camera sees the cilium from the other
+        side.
     tip : {"round", "flat"}
-        Tip shape; a round tip extends ``diameter / 2`` beyond ``L1 + L2``.
+        Tip shape; a round tip extends ``diameter / 2`` beyond ``L1 + L2``. Default
+        ``"round"``.
     roi : tuple of int or None
-        ``(x, y, width, height)`` of the image region to analyse (px); ``None`` for all.
-    holder_halfwidth : float or None
-        Half-width (m) of the zone behind the base line that belongs to the holder and is cut
-        away; ``None``: one diameter (a holder up to twice as wide as the cilium).
-    homography : tuple of 9 float or None
+        ``(x, y, width, height)`` of the image region to analyse, in pixels (width and height
+        at least 8); ``None`` (default) for all.
+    holder_halfwidth : float or None [m]
+        Half-width of the zone behind the base line that belongs to the holder and is cut
+        away, >= 0; ``None`` (default): one diameter (a holder up to twice as wide as the
+        cilium).
+    homography : tuple of 9 float or None [-]
         Row-major 3x3 matrix ``H`` mapping camera-image points to points of the rectified image
         (the view a camera perpendicular to the cilium's plane would have), in which ``scale``,
-        ``base`` and ``direction`` are given: ``[u', v', w']^T = H [u, v, 1]^T``. ``None``: the
-        camera is perpendicular (``H`` is the identity).
-    face_tilt : float
-        Angle (degrees, in (-45, 45)) of the face of the holder or substrate the cilium stands
-        on, from the model's +x axis toward +y: 0 when the face is square to the base tangent.
+        ``base`` and ``direction`` are given: ``[u', v', w']^T = H [u, v, 1]^T``, pixels to
+        pixels (with ``H[2, 2] = 1``, the entries ``H[0:2, 2]`` are in px and ``H[2, 0:2]`` in
+        1/px). It must be invertible. ``None`` (default): the camera is perpendicular (``H`` is
+        the identity).
+    face_tilt : float [deg]
+        Angle, in (-45, 45), of the face of the holder or substrate the cilium stands on, from
+        the model's +x axis toward +y: 0 (default) when the face is square to the base tangent.
         Dark pixels behind the face that are connected to the base are cut away.
+
+    Raises
+    ------
+    ValueError
+        If an argument is out of its range (non-finite or non-positive scale or diameter, a
+        bad ``roi``, a singular homography, ...).
     """
 
     scale: float
@@ -115,14 +127,28 @@ class Calibration:
 
     @property
     def homography_matrix(self) -> NDArray[np.float64] | None:
-        """``H`` as a 3x3 array (camera image to rectified image), or ``None``."""
+        """``H`` as a 3x3 array (camera image to rectified image), or ``None``.
+
+        A float array of shape (3, 3) mapping homogeneous pixel coordinates to homogeneous
+        pixel coordinates; ``None`` without a homography.
+        """
         if self.homography is None:
             return None
         return np.asarray(self.homography, dtype=float).reshape(3, 3)
 
     def rectify(self, uv: ArrayLike) -> NDArray[np.float64]:
-        """Camera-image points ``(u, v)`` (px) to the rectified image (px); identity without a
-        homography."""
+        """Map camera-image points to the rectified image; the identity without a homography.
+
+        Parameters
+        ----------
+        uv : array_like, shape (..., 2) [px]
+            Camera-image points ``(u, v)``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [px]
+            The points in the rectified image.
+        """
         uv = np.asarray(uv, dtype=float)
         matrix = self.homography_matrix
         if matrix is None:
@@ -131,8 +157,18 @@ class Calibration:
         return mapped[..., :2] / mapped[..., 2:3]
 
     def unrectify(self, uv: ArrayLike) -> NDArray[np.float64]:
-        """Rectified-image points (px) back to the camera image (px): the inverse of
-        :meth:`rectify`."""
+        """Map rectified-image points back to the camera image: the inverse of :meth:`rectify`.
+
+        Parameters
+        ----------
+        uv : array_like, shape (..., 2) [px]
+            Points in the rectified image.
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [px]
+            The points ``(u, v)`` in the camera image.
+        """
         uv = np.asarray(uv, dtype=float)
         matrix = self.homography_matrix
         if matrix is None:
@@ -143,13 +179,21 @@ class Calibration:
 
     @property
     def tangent(self) -> NDArray[np.float64]:
-        """Unit vector of the model's +y in image coordinates ``(u, v)``."""
+        """Unit vector of the model's +y in image coordinates ``(u, v)``.
+
+        An ndarray of shape (2,) [-], from :attr:`direction` (the rectified image's axes when
+        there is a homography).
+        """
         angle = math.radians(self.direction)
         return np.array([math.cos(angle), -math.sin(angle)])
 
     @property
     def lateral(self) -> NDArray[np.float64]:
-        """Unit vector of the model's +x in image coordinates ``(u, v)``."""
+        """Unit vector of the model's +x in image coordinates ``(u, v)``.
+
+        An ndarray of shape (2,) [-]: 90 degrees clockwise on screen from :attr:`tangent`, or
+        counter-clockwise when :attr:`mirror` is set.
+        """
         angle = math.radians(self.direction)
         side = -1.0 if self.mirror else 1.0
         # 90 degrees clockwise on screen from the tangent; v down flips the sign of the v part.
@@ -157,11 +201,25 @@ class Calibration:
 
     @property
     def total_length(self) -> float:
-        """``L1 + L2`` (m)."""
+        """Total length ``L1 + L2`` of the two segments.
+
+        A float [m]; a round tip's cap is not included.
+        """
         return float(self.lengths[0] + self.lengths[1])
 
     def to_image(self, xy: ArrayLike) -> NDArray[np.float64]:
-        """Model points ``(x, y)`` (m) to camera-image points ``(u, v)`` (px)."""
+        """Map model points to camera-image points.
+
+        Parameters
+        ----------
+        xy : array_like, shape (..., 2) [m]
+            Model points ``(x, y)`` (DESIGN.md §2 frame).
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [px]
+            Camera-image points ``(u, v)``.
+        """
         xy = np.asarray(xy, dtype=float)
         return self.unrectify(
             np.asarray(self.base)
@@ -169,11 +227,33 @@ class Calibration:
         )
 
     def to_model(self, uv: ArrayLike) -> NDArray[np.float64]:
-        """Camera-image points ``(u, v)`` (px) to model points ``(x, y)`` (m)."""
+        """Map camera-image points to model points.
+
+        Parameters
+        ----------
+        uv : array_like, shape (..., 2) [px]
+            Camera-image points ``(u, v)``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [m]
+            Model points ``(x, y)`` (DESIGN.md §2 frame).
+        """
         return self.rectified_to_model(self.rectify(uv))
 
     def rectified_to_model(self, uv: ArrayLike) -> NDArray[np.float64]:
-        """Rectified-image points (px, see :meth:`rectify`) to model points ``(x, y)`` (m)."""
+        """Map rectified-image points (see :meth:`rectify`) to model points.
+
+        Parameters
+        ----------
+        uv : array_like, shape (..., 2) [px]
+            Points in the rectified image.
+
+        Returns
+        -------
+        ndarray, shape (..., 2) [m]
+            Model points ``(x, y)`` (DESIGN.md §2 frame).
+        """
         d = np.asarray(uv, dtype=float) - np.asarray(self.base)
         return np.stack([d @ self.lateral, d @ self.tangent], axis=-1) / self.scale
 
@@ -234,37 +314,39 @@ def estimate_calibration(
 
     Parameters
     ----------
-    frame : ndarray
+    frame : ndarray, shape (H, W) or (H, W, 3) [grey level]
         Grey or BGR image of the straight cilium.
-    lengths : sequence of float
-        ``(L1, L2)`` (m).
-    diameter : float
-        Cilium diameter (m).
-    tip : {"round", "flat"}
-        Tip shape.
-    scale : float, optional
+    lengths : sequence of float, optional [m]
+        ``(L1, L2)``. Default ``(3e-3, 5e-3)``.
+    diameter : float, optional [m]
+        Cilium diameter. Default 1e-3.
+    tip : {"round", "flat"}, optional
+        Tip shape. Default ``"round"``.
+    scale : float, optional [px/m]
         Pixels per metre, if known (else from the length).
-    base : sequence of float, optional
-        Base position ``(u, v)`` (px), if known (else from the holder).
-    direction : float, optional
-        Base tangent's image angle (degrees, counter-clockwise from +u on screen), if known
-        (else the edges' direction, pointing away from the base).
-    mirror : bool
-        See :class:`Calibration`; a straight frame cannot tell.
+    base : sequence of float, optional [px]
+        Base position ``(u, v)``, if known (else from the holder).
+    direction : float, optional [deg]
+        Base tangent's image angle (counter-clockwise from +u on screen), if known (else the
+        edges' direction, pointing away from the base).
+    mirror : bool, optional
+        See :class:`Calibration`; a straight frame cannot tell. Default ``False``.
     roi : tuple of int, optional
-        ``(x, y, width, height)`` to analyse.
+        ``(x, y, width, height)`` to analyse, in pixels.
     settings : ExtractionSettings, optional
-        Threshold and smoothing.
-    max_bending : float
-        Largest bending angle (rad) of the reference frame's cilium, > 0.
-    homography : sequence of 9 float, optional
-        Camera image to rectified image (e.g. from :func:`cilia.vision.target.
-        calibrate_target`); the frame is rectified first, and ``base``, ``direction``, ``scale``
-        and ``roi`` are then in the rectified image.
+        Threshold and smoothing; defaults when omitted.
+    max_bending : float, optional [rad]
+        Largest bending angle of the reference frame's cilium, > 0. Default 0.05.
+    homography : sequence of 9 float, optional [-]
+        Camera image to rectified image, as :attr:`Calibration.homography` (e.g. from
+        :func:`cilia.vision.calibrate_target`); the frame is rectified first, and ``base``,
+        ``direction``, ``scale`` and ``roi`` are then in the rectified image.
 
     Returns
     -------
     Calibration
+        Scale, base pose, direction, the given geometry and, where the frame shows them, the
+        holder's half-width and the tilt of the support's face.
 
     Raises
     ------

@@ -66,28 +66,33 @@ FAILURE_HINTS = {
 class ExtractionSummary:
     """What a run measured and what failed.
 
-    Attributes
+    The run fills it in as it goes; ``str()`` gives a report with a hint per failure (the
+    likely cause and the option that would fix it).
+
+    Parameters
     ----------
-    frames : int
-        Rows written (one per decoded frame, plus one for a decoding fault).
-    measured : int
-        Rows with both curvatures.
-    failures : dict of str to int
-        Rows per flag name (a row may count under several).
-    fault : str or None
-        Why reading stopped early (corrupt or truncated file), if it did.
-    expected_frames : int or None
-        Frames announced by the container.
-    elapsed : float
-        Wall time (s).
-    output : Path or None
-        The CSV written (the ``.partial.csv`` one after an interruption).
-    interrupted : bool
-        Whether the run stopped on an exception or KeyboardInterrupt.
-    errors : list of str
-        The first ten messages of measurements that raised (rows flagged ``ERROR``).
-    refinement : BaseRefinement or None
+    frames : int, optional
+        Rows written (one per decoded frame, plus one for a decoding fault). Default 0.
+    measured : int, optional
+        Rows with both curvatures. Default 0.
+    failures : dict of str to int, optional
+        Rows per flag name (a row may count under several). Default empty.
+    fault : str or None, optional
+        Why reading stopped early (corrupt or truncated file), if it did. Default ``None``.
+    expected_frames : int or None, optional
+        Frames announced by the container. Default ``None``.
+    elapsed : float, optional [s]
+        Wall time. Default 0.
+    output : Path or None, optional
+        The CSV written (the ``.partial.csv`` one after an interruption). Default ``None``.
+    interrupted : bool, optional
+        Whether the run stopped on an exception or KeyboardInterrupt. Default ``False``.
+    errors : list of str, optional
+        The first ten messages of measurements that raised (rows flagged ``ERROR``). Default
+        empty.
+    refinement : BaseRefinement or None, optional
         The base pose refined before the run, if it was (:func:`extract` with ``refine``).
+        Default ``None``.
     """
 
     frames: int = 0
@@ -103,12 +108,18 @@ class ExtractionSummary:
 
     @property
     def failed(self) -> int:
-        """Rows without both curvatures."""
+        """Rows without both curvatures.
+
+        An int: ``frames - measured``.
+        """
         return self.frames - self.measured
 
     @property
     def rate(self) -> float:
-        """Frames per second of wall time."""
+        """Frames per second of wall time.
+
+        A float [1/s]: ``frames / elapsed``; NaN before any time has elapsed.
+        """
         return self.frames / self.elapsed if self.elapsed > 0 else math.nan
 
     def __str__(self) -> str:
@@ -133,22 +144,27 @@ class ExtractionSummary:
 class ExtractionResult:
     """Curvatures per frame, with the calibration used and a summary.
 
-    Attributes
+    Parameters
     ----------
-    frame : ndarray of int, shape (N,)
-    time : ndarray, shape (N,)
-        Frame time (s).
-    q : ndarray, shape (N, 2)
-        Curvatures (1/m); NaN where not measured.
-    rms : ndarray, shape (N, 2)
-        Fit residuals (m).
-    points : ndarray of int, shape (N, 2)
+    frame : ndarray of int, shape (N,) [-]
+        Frame index of each row.
+    time : ndarray, shape (N,) [s]
+        Frame time.
+    q : ndarray, shape (N, 2) [1/m]
+        Curvatures ``(q1, q2)``; NaN where not measured.
+    rms : ndarray, shape (N, 2) [m]
+        Fit residuals: RMS distance of each segment's centerline to its arc.
+    points : ndarray of int, shape (N, 2) [-]
         Centerline points per segment.
-    length_ratio : ndarray, shape (N,)
-    flags : ndarray of int, shape (N,)
+    length_ratio : ndarray, shape (N,) [-]
+        Measured over calibrated centerline length.
+    flags : ndarray of int, shape (N,) [-]
         :class:`FrameFlag` values.
     calibration : Calibration or None
+        The calibration the frames were measured with; ``None`` when read back from a CSV
+        (:func:`read_curvatures`).
     summary : ExtractionSummary
+        What the run measured and what failed.
     """
 
     frame: NDArray[np.int64]
@@ -163,7 +179,10 @@ class ExtractionResult:
 
     @property
     def ok(self) -> NDArray[np.bool_]:
-        """Rows with both curvatures."""
+        """Rows with both curvatures.
+
+        A boolean ndarray of shape (N,): ``True`` where both curvatures are finite.
+        """
         return np.all(np.isfinite(self.q), axis=1)
 
 
@@ -358,20 +377,28 @@ def extract_frames(
 
     Parameters
     ----------
-    frames : iterable of ndarray
-        Grey or BGR images.
+    frames : iterable of ndarray [grey level]
+        Grey (H, W) or BGR (H, W, 3) images.
     calibration : Calibration
-    fps : float
-        Frame rate (Hz), > 0: frame ``i`` is at ``i / fps``.
+        Scale, base pose and geometry the frames are measured with.
+    fps : float [Hz]
+        Frame rate, > 0: frame ``i`` is at ``i / fps``.
     settings : ExtractionSettings, optional
+        Per-frame tuning; defaults when omitted.
     output : str or Path, optional
-        CSV to stream rows to.
-    progress : bool
-        Draw a progress bar.
+        CSV to stream rows to (as :func:`extract`); none is written when omitted.
+    progress : bool, optional
+        Draw a progress bar. Default ``False``.
 
     Returns
     -------
     ExtractionResult
+        One row per frame, with ``calibration`` and the run's summary.
+
+    Raises
+    ------
+    ValueError
+        If ``fps`` is not finite and > 0.
     """
     if not (math.isfinite(fps) and fps > 0.0):
         raise ValueError(f"fps must be finite and > 0 (Hz), got {fps!r}")
@@ -430,33 +457,54 @@ def extract(
         ``lengths``, ``diameter``, ``tip``, ``scale``, ``base``, ``direction``, ``mirror``,
         ``roi`` (ignored when a calibration is given).
     settings : ExtractionSettings, optional
-        Per-frame tuning.
-    reference_frame : int
-        Index of the straight frame to calibrate from, >= 0.
-    refine : bool
+        Per-frame tuning; defaults when omitted.
+    reference_frame : int, optional
+        Index of the straight frame to calibrate from, >= 0. Default 0.
+    lengths : sequence of float, optional [m]
+        Calibration hint: ``(L1, L2)``. Default ``(3e-3, 5e-3)``.
+    diameter : float, optional [m]
+        Calibration hint: the cilium's diameter. Default 1e-3.
+    tip : {"round", "flat"}, optional
+        Calibration hint: the tip shape. Default ``"round"``.
+    scale : float, optional [px/m]
+        Calibration hint: pixels per metre, if known (else from the length).
+    base : sequence of float, optional [px]
+        Calibration hint: base position ``(u, v)``, if known (else from the holder).
+    direction : float, optional [deg]
+        Calibration hint: the base tangent's image angle, counter-clockwise from +u on screen,
+        if known.
+    mirror : bool, optional
+        Calibration hint: see :class:`Calibration`. Default ``False``.
+    roi : tuple of int, optional
+        Calibration hint: ``(x, y, width, height)`` to analyse, in pixels.
+    refine : bool, optional
         Refine the base pose on the video's first ``refine_frames`` frames before the run
         (:func:`cilia.vision.refine.refine_base`): a 1-px error of the base then adds ~0.03% of
         the curvature ranges instead of 0.5-1.2%. Applied only if it lowers the centrelines'
         residual and exceeds the refinement's own bias floor (0.2 px, 0.15 degrees); the
-        summary says what it found and how sure it is.
-    refine_frames : int
+        summary says what it found and how sure it is. Default ``True``.
+    refine_frames : int, optional
         Frames to refine on (every other one is measured), >= 8; frames that bend differently
-        determine the pose best.
+        determine the pose best. Default 100.
     workers : int, optional
         Processes that decode and measure chunks of the video (:mod:`cilia.vision.parallel`;
-        the rows are the serial run's, in order). Default: one per core for a video of at
-        least ``PARALLEL_MIN_FRAMES`` frames with time stamps and a known frame count, else 1.
-    progress : bool
-        Draw a progress bar with the frame rate (rich).
+        the rows are the serial run's, in order), >= 1. Default: one per core for a video of
+        at least ``PARALLEL_MIN_FRAMES`` (1000) frames with time stamps and a known frame
+        count, else 1; never more than one per 50 frames.
+    progress : bool, optional
+        Draw a progress bar with the frame rate (rich). Default ``False``.
 
     Returns
     -------
     ExtractionResult
+        One row per frame (plus a ``DECODE_ERROR`` row after a decoding fault), the
+        calibration used (estimated and refined where asked) and the run's summary.
 
     Raises
     ------
     ValueError
-        If the file cannot be opened as a video, or calibration fails.
+        If the file cannot be opened as a video, ``reference_frame`` is beyond its frames, an
+        integer argument is out of range, or calibration fails.
     """
     if workers is not None and (int(workers) != workers or workers < 1):
         raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
@@ -578,6 +626,7 @@ def read_curvatures(path: str | Path) -> ExtractionResult:
     Parameters
     ----------
     path : str or Path
+        The CSV file, with the header ``CSV_COLUMNS`` (see :mod:`cilia.vision`).
 
     Returns
     -------

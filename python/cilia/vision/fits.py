@@ -24,19 +24,19 @@ def fit_arc_with_pose(points: ArrayLike, origin: ArrayLike, angle: float) -> tup
 
     Parameters
     ----------
-    points : array_like, shape (N, 2)
-        Points on the segment's centerline, model frame (m).
-    origin : array_like, shape (2,)
-        The segment's base point (m).
-    angle : float
-        The segment's base tangent angle from +y toward +x (rad).
+    points : array_like, shape (N, 2) [m]
+        Points on the segment's centerline, model frame.
+    origin : array_like, shape (2,) [m]
+        The segment's base point, model frame.
+    angle : float [rad]
+        The segment's base tangent angle from +y toward +x.
 
     Returns
     -------
-    kappa : float
-        Signed curvature (1/m), > 0 toward the pose's +x side; NaN for fewer than 2 points.
-    rms : float
-        RMS of the residuals ``kappa g - w`` (m).
+    kappa : float [1/m]
+        Signed curvature, > 0 toward the pose's +x side; NaN for fewer than 2 points.
+    rms : float [m]
+        RMS of the residuals ``kappa g - w``; NaN with ``kappa``.
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     d = points - np.asarray(origin, dtype=float)
@@ -63,15 +63,15 @@ def fit_circle_hyper(points: ArrayLike) -> tuple[float, float]:
 
     Parameters
     ----------
-    points : array_like, shape (N, 2)
-        Ordered points (m), N >= 3.
+    points : array_like, shape (N, 2) [m]
+        Ordered points, N >= 3.
 
     Returns
     -------
-    kappa : float
-        Signed curvature (1/m); NaN for fewer than 3 points.
-    rms : float
-        RMS distance of the points to the circle (m), to first order.
+    kappa : float [1/m]
+        Signed curvature; NaN for fewer than 3 points (or points that fix no circle).
+    rms : float [m]
+        RMS distance of the points to the circle, to first order; NaN with ``kappa``.
     """
     points = np.asarray(points, dtype=float).reshape(-1, 2)
     if points.shape[0] < 3:
@@ -196,22 +196,24 @@ def fit_segments(
 
     Parameters
     ----------
-    xy : array_like, shape (N, 2)
-        Centreline points in the model frame (m): base at the origin, base tangent +y.
-    s : array_like, shape (N,)
-        Their arclengths from the base (m).
-    lengths : (float, float)
-        Segment lengths (m).
+    xy : array_like, shape (N, 2) [m]
+        Centreline points in the model frame: base at the origin, base tangent +y.
+    s : array_like, shape (N,) [m]
+        Their arclengths from the base.
+    lengths : (float, float) [m]
+        Segment lengths ``(L1, L2)``.
     settings : ExtractionSettings, optional
         Margins and the fit method; defaults when omitted.
-    tip_margin : float
-        Centreline within this arclength of the tip is not used (m).
+    tip_margin : float [m]
+        Centreline within this arclength of the tip is not used.
 
     Returns
     -------
-    q, rms : ndarray, shape (2,)
-        Curvatures (1/m) and RMS residuals (m); NaN where a segment has fewer than
+    q : ndarray, shape (2,) [1/m]
+        Curvatures ``(q1, q2)``; both NaN when a segment has fewer than
         ``settings.min_points`` points.
+    rms : ndarray, shape (2,) [m]
+        RMS residuals of the two fits; NaN as ``q``.
     counts : (int, int)
         Points used per segment.
     """

@@ -6,7 +6,21 @@ import enum
 
 
 class FrameFlag(enum.IntFlag):
-    """Why a frame's curvatures are missing or suspect (combinable)."""
+    """Why a frame's curvatures are missing or suspect (combinable).
+
+    An :class:`enum.IntFlag`: a frame's flags are or-ed together, and ``OK`` (0) is none. The
+    CSV of :func:`extract` writes them as their ``|``-joined names (:meth:`names`), which
+    :meth:`parse` reads back. In :func:`measure_frame` any flag but ``OK`` leaves the frame's
+    curvatures NaN. Each flag's meaning is documented with it, as a member of the class.
+
+    Parameters
+    ----------
+    value : int
+        The flags' bits: ``FrameFlag(5)`` is ``LOW_CONTRAST | OFF_BASE``.
+    names, module, qualname, type, start, boundary : optional
+        :class:`enum.Enum`'s functional API, inherited; they cannot be used with
+        ``FrameFlag``, which has members (``TypeError``).
+    """
 
     OK = 0
     #: The frame is (nearly) uniform: no dark object on a bright background (all black/white).
@@ -31,12 +45,34 @@ class FrameFlag(enum.IntFlag):
     ERROR = enum.auto()
 
     def names(self) -> str:
-        """``|``-joined flag names, ``""`` for OK."""
+        """The flags' names joined by ``|``, as the CSV of :func:`extract` writes them.
+
+        Returns
+        -------
+        str
+            E.g. ``"LOW_CONTRAST|OFF_BASE"``; ``""`` for ``OK``.
+        """
         return "|".join(flag.name for flag in FrameFlag if flag and flag in self and flag.name)
 
     @classmethod
     def parse(cls, text: str) -> FrameFlag:
-        """Inverse of :meth:`names`."""
+        """Read flags from their names: the inverse of :meth:`names`.
+
+        Parameters
+        ----------
+        text : str
+            Flag names joined by ``|``; ``""`` (or ``"OK"``) is ``OK``.
+
+        Returns
+        -------
+        FrameFlag
+            The or of the named flags.
+
+        Raises
+        ------
+        KeyError
+            For a name that is not a flag's.
+        """
         value = cls.OK
         for name in filter(None, text.split("|")):
             value |= cls[name]

@@ -23,26 +23,28 @@ from cilia.vision.settings import ExtractionSettings
 class FrameMeasurement:
     """The result of one frame.
 
-    Attributes
+    Parameters
     ----------
-    q : ndarray, shape (2,)
-        Curvatures ``(q1, q2)`` (1/m); NaN when not measured.
-    rms : ndarray, shape (2,)
-        RMS distance of each segment's centerline points to its fitted arc (m).
+    q : ndarray, shape (2,) [1/m]
+        Curvatures ``(q1, q2)``; NaN when not measured.
+    rms : ndarray, shape (2,) [m]
+        RMS distance of each segment's centerline points to its fitted arc.
     points : tuple of int
         Centerline points used per segment.
-    length_ratio : float
+    length_ratio : float [-]
         Measured over calibrated centerline length (NaN when not measured).
     flags : FrameFlag
         Why the frame failed or is suspect; ``FrameFlag.OK`` otherwise.
-    threshold : float
-        The grey level used.
-    centerline : ndarray or None
-        Centerline points ``(u, v)`` (px), base to tip, when geometry was kept.
-    arclength : ndarray or None
-        Their arclengths (m).
-    outline : ndarray or None
-        The cilium's outline used (px), when geometry was kept.
+    threshold : float [grey level]
+        The grey level used. Default NaN.
+    centerline : ndarray, shape (M, 2) or None [px]
+        Centerline points ``(u, v)`` in the camera image, base to tip, when geometry was kept;
+        ``None`` (default) otherwise.
+    arclength : ndarray, shape (M,) or None [m]
+        Their arclengths, when geometry was kept; ``None`` (default) otherwise.
+    outline : ndarray, shape (K, 2) or None [px]
+        The cilium's outline used, in the camera image, when geometry was kept; ``None``
+        (default) otherwise.
     """
 
     q: NDArray[np.float64]
@@ -57,7 +59,10 @@ class FrameMeasurement:
 
     @property
     def ok(self) -> bool:
-        """Whether both curvatures were measured."""
+        """Whether both curvatures were measured.
+
+        ``True`` when both entries of :attr:`q` are finite.
+        """
         return bool(np.all(np.isfinite(self.q)))
 
 
@@ -113,18 +118,20 @@ def measure_frame(
 
     Parameters
     ----------
-    frame : ndarray
-        Grey (H, W) or BGR (H, W, 3) image.
+    frame : ndarray, shape (H, W) or (H, W, 3) [grey level]
+        Grey (H, W) or BGR (H, W, 3) image; values outside [0, 255] are clipped.
     calibration : Calibration
         Scale, base pose, lengths, diameter, optional ROI.
     settings : ExtractionSettings, optional
         Tuning; defaults when omitted.
-    keep_geometry : bool
-        Keep the outline and centerline (for overlays).
+    keep_geometry : bool, optional
+        Keep the outline and centerline (for overlays). Default ``False``.
 
     Returns
     -------
     FrameMeasurement
+        The curvatures, residuals and flags; a frame in which the cilium is not found or the
+        fit is poor has NaN curvatures and the flags that say why.
     """
     settings = settings or ExtractionSettings()
     frame = np.asarray(frame)

@@ -46,21 +46,21 @@ exact calibration (see :attr:`BaseRefinement.significant`)."""
 class BaseRefinement:
     """The refined base pose and what it rests on.
 
-    Attributes
+    Parameters
     ----------
     calibration : Calibration
         The input calibration with ``base`` and ``direction`` corrected.
-    offset : tuple of float
-        The correction of the base in the rectified image ``(du, dv)`` (px).
-    rotation : float
-        The correction of ``direction`` (degrees, counter-clockwise on screen).
-    uncertainty : tuple of float
+    offset : tuple of float [px]
+        The correction of the base in the rectified image ``(du, dv)``.
+    rotation : float [deg]
+        The correction of ``direction``, counter-clockwise on screen.
+    uncertainty : tuple of float [px, deg]
         ``(base_px, rotation_deg)``: half the difference between the poses refined on two
-        halves of the frames (the base as a distance in px).
+        halves of the frames (the base as a distance).
     frames : int
         Frames used.
-    residual : tuple of float
-        RMS distance of the centrelines to their arcs (m) before and after.
+    residual : tuple of float [m]
+        RMS distance of the centrelines to their arcs before and after.
     """
 
     calibration: Calibration
@@ -72,10 +72,13 @@ class BaseRefinement:
 
     @property
     def significant(self) -> bool:
-        """Whether the correction exceeds the refinement's own bias floor (:data:`FLOOR`):
-        on exact calibrations of rendered cilia it moves the base by 0.05-0.07 px and turns it
-        by 0.05-0.06 degrees, systematically (the centreline's own small deviations from two
-        arcs); a smaller correction is not worth applying."""
+        """Whether the correction exceeds the refinement's own bias floor.
+
+        ``True`` when the base moves by more than 0.2 px or turns by more than 0.15 degrees
+        (``FLOOR``). On exact calibrations of rendered cilia the refinement moves the base by
+        0.05-0.07 px and turns it by 0.05-0.06 degrees, systematically (the centreline's own
+        small deviations from two arcs); a smaller correction is not worth applying.
+        """
         return bool(math.hypot(*self.offset) > FLOOR[0] or abs(self.rotation) > FLOOR[1])
 
     def __str__(self) -> str:
@@ -196,6 +199,8 @@ def refine_base(
     Returns
     -------
     BaseRefinement
+        The corrected calibration, the correction, its uncertainty (from two halves of the
+        frames) and the residuals before and after.
 
     Raises
     ------

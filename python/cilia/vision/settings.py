@@ -12,35 +12,36 @@ class ExtractionSettings:
 
     Parameters
     ----------
-    threshold : int or None
+    threshold : int or None [grey level]
         Fixed grey-level threshold in [0, 255] (pixels at or below it are the cilium); ``None``
-        for Otsu's per frame.
-    presmooth : float
-        Gaussian blur (px) of the cilium's neighbourhood where sub-pixel edges are found, >= 0;
-        0 disables.
-    contour_smoothing : float
-        Gaussian smoothing of the outline along its length (px), >= 0.
-    min_contrast : float
+        (default) for Otsu's per frame.
+    presmooth : float [px]
+        Gaussian blur of the cilium's neighbourhood where sub-pixel edges are found, >= 0;
+        0 disables. Default 1.0.
+    contour_smoothing : float [px]
+        Gaussian smoothing of the outline along its length, >= 0. Default 1.5.
+    min_contrast : float [grey level]
         Least grey-level difference between background and cilium across the outline (3 px
-        outside minus 3 px inside, medians), >= 0.
+        outside minus 3 px inside, medians), >= 0. Default 25.
     method : {"pose", "hyper"}
         ``"pose"``: curvature alone, base pose known (default); ``"hyper"``: free circle fit.
-    junction_gap : float
-        Centerline within this arclength (m) of the segment junction is used by neither fit
-        (the split is uncertain by a few pixels), >= 0.
-    base_margin : float
-        Centerline within this arclength (m) of the base is not used (the outline bends into
-        the holder there), >= 0.
-    tip_margin : float or None
-        Centerline within this arclength (m) of the tip is not used (paired edges end at the
-        tip); ``None``: half a diameter.
-    max_residual : float or None
-        Largest RMS distance (m) of a segment's centerline to its arc; ``None``: 5 % of the
-        diameter.
-    length_tolerance : float
+    junction_gap : float [m]
+        Centerline within this arclength of the segment junction is used by neither fit
+        (the split is uncertain by a few pixels), >= 0. Default 0.1e-3.
+    base_margin : float [m]
+        Centerline within this arclength of the base is not used (the outline bends into
+        the holder there), >= 0. Default 0.1e-3.
+    tip_margin : float or None [m]
+        Centerline within this arclength of the tip is not used (paired edges end at the
+        tip), >= 0; ``None`` (default): half a diameter.
+    max_residual : float or None [m]
+        Largest RMS distance of a segment's centerline to its arc, >= 0; ``None`` (default):
+        5 % of the diameter.
+    length_tolerance : float [-]
         Largest relative mismatch of the measured and calibrated centerline length, in (0, 1).
+        Default 0.1.
     min_points : int
-        Least centerline points per segment, >= 3.
+        Least centerline points per segment, >= 3. Default 8.
     joint : bool
         With ``method="pose"``: refine both curvatures together after the sequential fit
         (Gauss-Newton on the same residuals; default). The sequential fit hands segment 1's
@@ -53,9 +54,10 @@ class ExtractionSettings:
         bright plateaus (default; right under uneven light), or at the frame's threshold.
     illumination : {"uneven", "even"}
         ``"uneven"`` (default): the threshold follows the backlight, fitted per frame as a
-        smooth surface (vignetting, gradients, drift; :func:`cilia.vision.region.
-        threshold_surface`); ``"even"``: one Otsu threshold per frame. Both are computed in
-        front of the base face only. Ignored when ``threshold`` is given.
+        smooth surface (vignetting, gradients, drift;
+        :func:`cilia.vision.region.threshold_surface`); ``"even"``: one Otsu threshold per
+        frame. Both are computed in front of the base face only. Ignored when ``threshold`` is
+        given.
     """
 
     threshold: int | None = None

@@ -32,18 +32,18 @@ __all__ = ["TargetCalibration", "calibrate_target", "scale_from_points"]
 class TargetCalibration:
     """What a chessboard target says about the camera.
 
-    Attributes
+    Parameters
     ----------
-    homography : tuple of 9 float
-        Camera image to rectified image, row-major (see
+    homography : tuple of 9 float [-]
+        Camera image to rectified image, row-major, normalised to ``H[2, 2] = 1`` (see
         :attr:`~cilia.vision.calibration.Calibration.homography`).
-    scale : float
+    scale : float [px/m]
         Pixels per metre in the rectified image.
-    rms : float
-        RMS distance (px) between the detected corners and the board's corners mapped back into
+    rms : float [px]
+        RMS distance between the detected corners and the board's corners mapped back into
         the image: the fit's own residual.
-    corners : ndarray, shape (N, 2)
-        The detected inner corners (camera px), in OpenCV's order.
+    corners : ndarray, shape (N, 2) [px]
+        The detected inner corners in the camera image, in OpenCV's order.
     """
 
     homography: tuple[float, ...]
@@ -80,16 +80,18 @@ def calibrate_target(
 
     Parameters
     ----------
-    image : array_like
+    image : array_like, shape (H, W) or (H, W, 3) [grey level]
         Grey or BGR frame of the target.
-    pattern : (int, int)
-        Inner corners per row and per column (OpenCV's ``patternSize``), each >= 2.
-    square : float
-        Side of one square (m), > 0.
+    pattern : (int, int), optional
+        Inner corners per row and per column (OpenCV's ``patternSize``), each >= 2. Default
+        ``(9, 6)``.
+    square : float, optional [m]
+        Side of one square, > 0. Default 0.5e-3.
 
     Returns
     -------
     TargetCalibration
+        The homography, the rectified image's scale, the fit's residual and the corners.
 
     Raises
     ------
@@ -133,15 +135,15 @@ def scale_from_points(first: ArrayLike, second: ArrayLike, distance: float) -> f
 
     Parameters
     ----------
-    first, second : array_like, shape (2,)
-        The marks' image positions (px).
-    distance : float
-        Their distance in the cilium's plane (m), > 0.
+    first, second : array_like, shape (2,) [px]
+        The marks' image positions ``(u, v)``.
+    distance : float [m]
+        Their distance in the cilium's plane, > 0.
 
     Returns
     -------
-    float
-        Scale (px/m).
+    float [px/m]
+        Scale: the marks' distance in pixels over ``distance``.
 
     Raises
     ------

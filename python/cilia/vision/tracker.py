@@ -80,25 +80,26 @@ MAX_HISTORY = 1_000_000
 class TrackedFrame:
     """One frame's result from :meth:`Tracker.update`.
 
-    Attributes
+    Parameters
     ----------
-    time : float
-        The frame's exposure time stamp (s); NaN for a decoding fault with no time.
-    q : ndarray, shape (2,)
-        Curvatures ``(q1, q2)`` (1/m); NaN when not measured.
+    time : float [s]
+        The frame's exposure time stamp; NaN for a decoding fault with no time.
+    q : ndarray, shape (2,) [1/m]
+        Curvatures ``(q1, q2)``; NaN when not measured.
     flags : FrameFlag
         Why the frame failed; ``FrameFlag.OK`` when measured.
-    latency : float
-        Wall time spent in :meth:`Tracker.update` (s).
+    latency : float [s]
+        Wall time spent in :meth:`Tracker.update`.
     frame_index : int
         The frame's number in its source (>= 0).
     measurement : FrameMeasurement
         The whole result (residuals, points, length ratio, outline in image px).
-    window : tuple of int or None
-        ``(x, y, width, height)`` (px) of the window the result was measured in; ``None`` when
-        it is the full frame's (or the calibration ROI's).
-    analysed_pixels : int
-        Pixels analysed for this frame (px): the window's, plus the full frame's on a fallback.
+    window : tuple of int or None, optional [px]
+        ``(x, y, width, height)`` of the window the result was measured in; ``None``
+        (default) when it is the full frame's (or the calibration ROI's).
+    analysed_pixels : int, optional
+        Pixels analysed for this frame: the window's, plus the full frame's on a fallback.
+        Default 0.
     """
 
     time: float
@@ -112,7 +113,10 @@ class TrackedFrame:
 
     @property
     def ok(self) -> bool:
-        """Whether both curvatures were measured."""
+        """Whether both curvatures were measured.
+
+        ``True`` when both entries of :attr:`q` are finite.
+        """
         return bool(np.all(np.isfinite(self.q)))
 
 
@@ -120,29 +124,35 @@ class TrackedFrame:
 class TrackerStats:
     """Running statistics of a :class:`Tracker` (a snapshot).
 
-    Attributes
+    ``str()`` gives a short report.
+
+    Parameters
     ----------
-    frames : int
-        Frames returned (one per :meth:`Tracker.update`, plus one per decoding fault).
-    measured : int
-        Frames with both curvatures.
-    failures : dict of str to int
-        Frames per flag name (a frame may count under several).
-    dropped : int
-        Frames a real-time stream skipped because a newer one had arrived.
-    windowed : int
-        Frames whose result was measured in a window.
-    fallbacks : int
-        Frames whose window failed and that were measured again on the full frame.
-    latency_median, latency_p99, latency_max : float
-        Of :attr:`TrackedFrame.latency` over the last ``history`` frames (s); NaN before the
-        first frame.
-    analysed_fraction : float
-        Mean analysed pixels per frame over the full frame's (or ROI's) pixels, all frames.
-    errors : tuple of str
-        The first ten messages of measurements that raised (frames flagged ``ERROR``).
-    fault : str or None
-        Why the last stream stopped early (a decoding fault, a camera that stopped).
+    frames : int, optional
+        Frames returned (one per :meth:`Tracker.update`, plus one per decoding fault). Default
+        0.
+    measured : int, optional
+        Frames with both curvatures. Default 0.
+    failures : dict of str to int, optional
+        Frames per flag name (a frame may count under several). Default empty.
+    dropped : int, optional
+        Frames a real-time stream skipped because a newer one had arrived. Default 0.
+    windowed : int, optional
+        Frames whose result was measured in a window. Default 0.
+    fallbacks : int, optional
+        Frames whose window failed and that were measured again on the full frame. Default 0.
+    latency_median, latency_p99, latency_max : float, optional [s]
+        Median, 99th percentile and maximum of :attr:`TrackedFrame.latency` over the last
+        ``history`` frames; NaN (default) before the first frame.
+    analysed_fraction : float, optional [-]
+        Mean analysed pixels per frame over the full frame's (or ROI's) pixels, all frames;
+        NaN (default) before the first frame.
+    errors : tuple of str, optional
+        The first ten messages of measurements that raised (frames flagged ``ERROR``). Default
+        empty.
+    fault : str or None, optional
+        Why the last stream stopped early (a decoding fault, a camera that stopped). Default
+        ``None``.
     """
 
     frames: int = 0
@@ -160,12 +170,18 @@ class TrackerStats:
 
     @property
     def failed(self) -> int:
-        """Frames without both curvatures."""
+        """Frames without both curvatures.
+
+        An int: ``frames - measured``.
+        """
         return self.frames - self.measured
 
     @property
     def measured_fraction(self) -> float:
-        """``measured / frames``, in [0, 1]; NaN before the first frame."""
+        """Fraction of the frames with both curvatures.
+
+        A float [-]: ``measured / frames``, in [0, 1]; NaN before the first frame.
+        """
         return self.measured / self.frames if self.frames else math.nan
 
     def __str__(self) -> str:
@@ -207,22 +223,27 @@ class Tracker:
     settings : ExtractionSettings, optional
         Per-frame tuning (defaults when omitted), as for
         :func:`~cilia.vision.measurement.measure_frame`.
-    search_margin : float, optional
-        Largest motion of the cilium's outline between two frames that the window covers (px),
-        finite and >= 0. Default ``(L1 + L2) * scale / 10``. Larger motions are re-measured on
-        the full frame (slower, same result).
-    refresh_every : int
+    search_margin : float or None, optional [px]
+        Largest motion of the cilium's outline between two frames that the window covers,
+        finite and >= 0. Default (``None``) ``(L1 + L2) * scale / 10``. Larger motions are
+        re-measured on the full frame (slower, same result).
+    refresh_every : int, optional
         At least one frame in every ``refresh_every`` is measured on the full frame, >= 1
-        (1: never a window).
-    history : int
-        Latencies kept for the median and p99 (a ring buffer), in [1, 1e6].
+        (1: never a window). Default 25.
+    history : int, optional
+        Latencies kept for the median and p99 (a ring buffer), in [1, 1e6]. Default 1024.
 
     Attributes
     ----------
-    search_margin : float
-        The motion margin in use (px).
+    search_margin : float [px]
+        The motion margin in use.
     guard : int
-        The guard band around the outline (px).
+        The guard band around the outline, in pixels: ``9 + ceil(3 * presmooth)``.
+
+    Raises
+    ------
+    ValueError
+        If ``calibration`` or ``settings`` is not of its type, or an option is out of range.
     """
 
     def __init__(
@@ -293,7 +314,10 @@ class Tracker:
 
     @property
     def stats(self) -> TrackerStats:
-        """A snapshot of the running statistics (:class:`TrackerStats`)."""
+        """A snapshot of the running statistics.
+
+        A :class:`TrackerStats`; later frames do not change it.
+        """
         n = min(self._latency_count, self.history)
         if n:
             recent = self._latencies[:n]
@@ -323,18 +347,20 @@ class Tracker:
 
         Parameters
         ----------
-        frame : ndarray
-            Grey (H, W) or BGR(A) (H, W, 3|4) image. Anything else (``None``, an empty or
-            non-numeric array, non-finite values) is a corrupt frame: flagged
-            ``DECODE_ERROR``, not an exception.
-        time : float
-            The frame's exposure time stamp (s), finite.
+        frame : ndarray [grey level]
+            Grey (H, W) or (H, W, 1), or BGR(A) (H, W, 3) or (H, W, 4) image. Anything else
+            (``None``, an empty or non-numeric array, non-finite values) is a corrupt frame:
+            flagged ``DECODE_ERROR``, not an exception.
+        time : float [s]
+            The frame's exposure time stamp, finite.
         index : int, optional
             The frame's number in its source, >= 0; default the previous one plus 1 (from 0).
 
         Returns
         -------
         TrackedFrame
+            The curvatures and flags, the whole measurement, the window it was measured in
+            and the time it took.
 
         Raises
         ------
@@ -572,11 +598,11 @@ class Tracker:
             previous one plus the monotonic time between the two reads. A capture that
             announces a frame count and delivers fewer, or a live one (no count) that stops
             delivering, ends with a ``DECODE_ERROR`` frame.
-        realtime : bool
-            ``False``: every frame, in order, as fast as the tracker goes. ``True``: a reader
-            thread keeps only the newest frame and the tracker measures that one, so it never
-            falls behind; skipped frames count as ``dropped`` in :attr:`stats`. A file is then
-            played at the pace of its time stamps, like a camera.
+        realtime : bool, optional
+            ``False`` (default): every frame, in order, as fast as the tracker goes. ``True``:
+            a reader thread keeps only the newest frame and the tracker measures that one, so
+            it never falls behind; skipped frames count as ``dropped`` in :attr:`stats`. A file
+            is then played at the pace of its time stamps, like a camera.
         max_frames : int, optional
             Stop after this many results, >= 1.
 
@@ -882,10 +908,11 @@ class TrackedPlant:
         ``camera(plant) -> image``: what the camera sees of ``plant`` now (grey or BGR).
     tracker : Tracker
         Measures the frames; :meth:`reset` resets it.
-    fps : float
+    fps : float [1/s]
         Frame rate (frames per second of plant time), finite and > 0.
-    max_lost : float or None
-        Longest time without a good frame (s), > 0; ``None`` holds forever.
+    max_lost : float or None, optional [s]
+        Longest time (of plant time) without a good frame, > 0; ``None`` holds forever.
+        Default 1.
 
     Attributes
     ----------
@@ -952,6 +979,12 @@ class TrackedPlant:
     def reset(self) -> Measurement:
         """Reset the plant and the tracker, film the cilium at rest and return its measurement.
 
+        Returns
+        -------
+        Measurement
+            The tracker's curvatures ``q`` [1/m] of the first frame, the wrapped plant's tip
+            [m] and the frame's time stamp [s] (the plant's clock, else 0).
+
         Raises
         ------
         RuntimeError
@@ -975,8 +1008,23 @@ class TrackedPlant:
         return Measurement(q=self._q.copy(), tip=inner.tip, time=self._stamp)
 
     def step(self, pressure: Any, dt: float) -> Measurement:
-        """Step the plant; film and track it if a frame is due; return the latest good frame's
-        measurement (see the class notes).
+        """Step the plant, film and track it if a frame is due, and return the latest good frame.
+
+        See the class notes for what the measurement holds between frames and after a failed
+        frame.
+
+        Parameters
+        ----------
+        pressure : array_like, shape (2,) [Pa]
+            Gauge pressures ``(P1, P2)``, passed to the wrapped plant's ``step``.
+        dt : float [s]
+            Duration of the step (plant time).
+
+        Returns
+        -------
+        Measurement
+            The latest good frame's curvatures ``q`` [1/m] and time stamp [s], with the
+            wrapped plant's tip now [m].
 
         Raises
         ------
@@ -1006,15 +1054,23 @@ class TrackedPlant:
 
 
 def pcc_camera(scene: Any, *, seed: int | None = 0) -> Callable[[Any], NDArray[np.uint8]]:
-    """A camera for plants whose shape is PCC: renders ``scene.image(q, rng)`` of the plant's
-    true curvatures ``plant.state[:2]`` (1/m).
+    """A camera for plants whose shape is PCC, for :class:`TrackedPlant`.
+
+    The camera renders ``scene.image(q, rng)`` of the plant's true curvatures
+    ``q = plant.state[:2]`` (1/m), with one random generator for the sensor noise of all its
+    frames.
 
     Parameters
     ----------
     scene : cilia.render.Scene
         Camera, lighting and cilium (its lengths should be the plant's).
-    seed : int or None
-        Seed of the sensor noise.
+    seed : int or None, optional
+        Seed of the sensor noise. Default 0.
+
+    Raises
+    ------
+    ValueError
+        If ``scene`` has no ``image(q, rng)`` method.
 
     Returns
     -------
