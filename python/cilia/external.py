@@ -52,17 +52,24 @@ class Sensing:
 
     Parameters
     ----------
-    rate : float, optional
-        Measurements per second (a camera's frame rate); ``None`` for one at every control
-        update. ``1/rate`` must be a whole number of control periods.
-    latency : float
-        Time from a frame's exposure to its arrival at the controller (s), >= 0.
-    noise : float or (float, float)
-        Standard deviation of white noise added to each measured curvature (1/m), >= 0.
-    tip_noise : float
-        Standard deviation of white noise added to each coordinate of a measured tip (m).
+    rate : float or None, optional [1/s]
+        Measurements per second (a camera's frame rate), > 0; ``None`` (default) for one at
+        every control update. ``1/rate`` must be a whole number of control periods.
+    latency : float [s]
+        Time from a frame's exposure to its arrival at the controller, >= 0. Default 0.
+    noise : float or (float, float) [1/m]
+        Standard deviation of white noise added to each measured curvature, >= 0: one for
+        both segments or one per segment (stored as a pair). Default 0.
+    tip_noise : float [m]
+        Standard deviation of white noise added to each coordinate of a measured tip, >= 0.
+        Default 0.
     seed : int
-        Seed of the noise.
+        Seed of the noise. Default 0.
+
+    Raises
+    ------
+    ValueError
+        A value out of its range (the message names it and its unit).
     """
 
     rate: float | None = None
@@ -92,8 +99,11 @@ class Sensing:
 
     @property
     def delay(self) -> float:
-        """Mean delay of what the controller sees (s): the latency plus half a frame interval
-        (a frame is held until the next arrives); what :mod:`cilia.gains` designs for."""
+        """Mean delay of what the controller sees.
+
+        In s: the latency plus half a frame interval (a frame is held until the next arrives);
+        what :mod:`cilia.gains` designs for.
+        """
         return self.latency + (0.5 / self.rate if self.rate is not None else 0.0)
 
     @classmethod
@@ -106,11 +116,33 @@ class Sensing:
         params: CiliumParams | None = None,
         seed: int = 0,
     ) -> Sensing:
-        """A camera at ``fps`` frames/s whose frames arrive ``latency_frames`` frames late, with
-        noise given as a fraction of each segment's quasi-static range ``a_i P_max,i / k_i``
-        of ``params`` (default: the shipped cilium); e.g. ``Sensing.camera(100, noise=0.005)``
-        is 100 fps, one frame late, 0.5% noise. The tip's noise is the lateral displacement
-        that the tip segment's curvature noise makes at its end, ``σ_q2 L2²/2``."""
+        """A camera: its frame rate, its latency in frames and its noise as a fraction.
+
+        ``Sensing.camera(100, noise=0.005)`` is 100 fps, one frame late, 0.5% noise. The tip's
+        noise is the lateral displacement that the tip segment's curvature noise makes at its
+        end, ``σ_q2 L2²/2``.
+
+        Parameters
+        ----------
+        fps : float [1/s]
+            Frames per second, > 0.
+        latency_frames : float [frames]
+            How many frame intervals late each frame arrives, >= 0 (default 1): the latency
+            is ``latency_frames / fps``.
+        noise : float [-]
+            Curvature noise as a fraction of each segment's quasi-static range
+            ``a_i P_max,i / k_i`` of ``params``, >= 0 (default 0).
+        params : CiliumParams, optional
+            The cilium whose range scales the noise (default: the shipped cilium).
+        seed : int
+            Seed of the noise. Default 0.
+
+        Returns
+        -------
+        Sensing
+            ``rate = fps``, ``latency = latency_frames / fps``, the curvature noise in 1/m and
+            the tip noise in m.
+        """
         fps = _number(fps, "fps", "frames/s")
         latency_frames = _number(latency_frames, "latency_frames", "frames", strict=False)
         fraction = _number(noise, "noise", "fraction of the range", strict=False)
@@ -139,15 +171,27 @@ class Estimator:
     ----------
     model : CiliumParams
         The controller's model.
-    position_gain : float or (float, float)
-        ``α`` in (0, 1]; 1 trusts every measurement fully (default 0.5).
-    bias_gain : float or (float, float)
+    position_gain : float or (float, float) [-]
+        ``α`` in (0, 1], one for both segments or one per segment; 1 trusts every
+        measurement fully (default 0.5).
+    bias_gain : float or (float, float) [-]
         ``β`` >= 0 per measurement (default 1/16: with ``α = 0.5`` a critically damped error
         that settles in about ten measurements); 0 disables the disturbance state.
-    valve_time_constant : float
-        The valves' first-order lag (s) between command and pressure, >= 0.
-    max_step : float
-        Largest prediction step (s), > 0.
+    valve_time_constant : float [s]
+        The valves' first-order lag between command and pressure, >= 0 (default 0).
+    max_step : float [s]
+        Largest prediction step, > 0 (default 1e-3).
+
+    Raises
+    ------
+    ValueError
+        A setting out of its range (the message names it).
+
+    Notes
+    -----
+    Use: :meth:`start` once at the first measurement, then at every control update
+    :meth:`update` (with the measurements that arrived) and :meth:`command` (with the
+    pressure sent to the valves).
     """
 
     def __init__(
@@ -174,29 +218,93 @@ class Estimator:
 
     @property
     def settings(self) -> dict[str, Any]:
-        """The gains, prediction step, valve lag and history length."""
+        """The gains, prediction step, valve lag and history length.
+
+        A dict with ``position_gain`` and ``bias_gain`` (per segment, dimensionless),
+        ``max_step`` (s), ``valve_time_constant`` (s) and ``history`` (the number of past
+        updates kept for delayed measurements).
+        """
         return self._inner.settings
 
     def start(self, t: float, q: ArrayLike, pressure: ArrayLike | None = None) -> None:
-        """Starts at the measured ``q`` (1/m) at time ``t`` (s), valves at ``pressure`` (Pa)."""
+        """Starts the estimate at a measured ``q`` at time ``t``.
+
+        Also clears :attr:`last`.
+
+        Parameters
+        ----------
+        t : float [s]
+            Time of the measurement.
+        q : array_like, shape (2,) [1/m]
+            The measured curvatures.
+        pressure : array_like, shape (2,), optional [Pa]
+            The valves' pressure at ``t`` (default zero).
+
+        Raises
+        ------
+        ValueError
+            Non-finite or malformed inputs.
+        """
         self._inner.start(float(t), np.asarray(q, dtype=np.float64), pressure)
 
     def update(
         self, t: float, measured_at: float | None = None, q: ArrayLike | None = None
     ) -> tuple[Array, Array]:
-        """Advances to ``t`` and fuses ``q`` measured at ``measured_at`` (both or neither);
-        returns the estimates ``(q̂, q̂')`` as ``(2,)`` arrays."""
+        """Advances to ``t`` and fuses ``q`` measured at ``measured_at``, if given.
+
+        Parameters
+        ----------
+        t : float [s]
+            The present: the time of the estimate, not before the previous update's.
+        measured_at : float or None, optional [s]
+            When the measurement was taken (its exposure), at most ``t`` and within the
+            recorded history. Give both ``measured_at`` and ``q``, or neither (prediction
+            only).
+        q : array_like, shape (2,), optional [1/m]
+            The measured curvatures.
+
+        Returns
+        -------
+        q_hat : ndarray, shape (2,) [1/m]
+            The estimate ``q̂`` at ``t``.
+        qd_hat : ndarray, shape (2,) [1/(m s)]
+            The estimate ``q̂'`` at ``t``.
+
+        Raises
+        ------
+        ValueError
+            Before :meth:`start`, only one of ``measured_at`` and ``q``, a time that went
+            backwards, a measurement from the future or older than the history, non-finite
+            input, or a prediction that became non-finite; the estimate is then unchanged.
+        """
         y = None if q is None else np.asarray(q, dtype=np.float64)
         q1, q2, r1, r2 = self._inner.update(float(t), measured_at, y)
         return np.array([q1, q2]), np.array([r1, r2])
 
     def command(self, pressure: ArrayLike) -> None:
-        """Records the pressure (Pa) commanded from now on."""
+        """Records the pressure commanded from now on.
+
+        Parameters
+        ----------
+        pressure : array_like, shape (2,) [Pa]
+            The command sent to the valves (the estimator applies its valve lag).
+
+        Raises
+        ------
+        ValueError
+            Before :meth:`start`, or a malformed pressure.
+        """
         self._inner.command(np.asarray(pressure, dtype=np.float64))
 
     @property
     def last(self) -> dict[str, Any] | None:
-        """The last update's ``q``, ``qd``, ``bias``, ``pressure`` and ``innovation``."""
+        """The last update's ``q``, ``qd``, ``bias``, ``pressure`` and ``innovation``.
+
+        ``q`` (1/m), ``qd`` (1/(m s)), the rate disturbance ``bias`` (1/(m s)), the modelled
+        pressure acting on the cilium ``pressure`` (Pa) and ``innovation`` (``y − q̂(t_m)`` of
+        the measurement fused at this update, 1/m, or ``None`` without one); ``None`` before
+        the first update.
+        """
         return self._inner.last
 
     def __repr__(self) -> str:
@@ -338,32 +446,37 @@ def simulate_external(
         A :class:`~cilia.Controller` runs every ``control_period`` on the estimate (restarted
         at the first one); a :class:`~cilia.Trapezoid` drives the plant open loop (sampled
         every ``control_period``), e.g. to record data for identification.
-    duration, control_period : float
-        Run length and controller period (s); at most 1e9 periods.
+    duration, control_period : float [s]
+        Run length and controller period, > 0, ``duration >= control_period``; at most 1e9
+        periods.
     sensing : Sensing, optional
         Camera rate, latency and noise for a simulated plant; default: every step's
         measurement arrives at once, noise-free (a rig's own time stamps are honoured).
-    estimator : Estimator, optional
-        Default: an :class:`Estimator` on the controller's model with its default gains and the
-        loop's valve lag. ``False`` feeds the controller the latest measurement as ``q`` and
-        its finite difference between frames as ``q'`` (the naive loop, for comparison).
-    valve_time_constant : float
-        First-order valve lag (s), >= 0; 0 for ideal valves.
-    record_period : float, optional
+    estimator : Estimator or bool, optional
+        Default (``None`` or ``True``): an :class:`Estimator` on the controller's model with
+        its default gains and the loop's valve lag. ``False`` feeds the controller the latest
+        measurement as ``q`` and its finite difference between frames as ``q'`` (the naive
+        loop, for comparison). Ignored open loop (no estimator runs).
+    valve_time_constant : float [s]
+        First-order valve lag, >= 0; 0 (default) for ideal valves.
+    record_period : float or None, optional [s]
         Recording period, a whole multiple of ``control_period`` (default: every update).
-    period : float, optional
-        Cycle for the metrics (default: the controller's loop period or the trapezoid's).
+    period : float or None, optional [s]
+        Cycle for the metrics, > 0 (default: the controller's loop period or the
+        trapezoid's).
     model : CiliumParams, optional
         Kinematics for the tip when the plant does not report one (default: the controller's
         model; open loop: the shipped cilium).
     memory_budget : int, optional
         Bytes the record may take (see :func:`cilia.simulate`); a longer run is refused before
         it starts, with the record period that would fit.
-    max_saturation : float
-        Longest a valve may stay saturated without a break (s; ``inf`` for no limit) before the
-        run stops with ``kind='saturated'`` (see :func:`cilia.simulate`).
-    progress : bool or callable
-        Show a progress bar (or call ``progress(fraction)``).
+    max_saturation : float [s]
+        Closed loop: longest a valve may stay saturated without a break (> 0; ``inf`` for no
+        limit) before the run stops with ``kind='saturated'`` (see :func:`cilia.simulate`;
+        default 1 s).
+    progress : bool or callable, optional
+        Show a progress bar (or call ``progress(fraction)`` with the fraction done, 0 to 1).
+        Default False.
 
     Returns
     -------

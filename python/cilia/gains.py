@@ -45,26 +45,31 @@ MAX_FEEDTHROUGH_GAIN = 0.5
 class SegmentDesign:
     """The sampled loop of one segment with given gains, and its margins.
 
-    Attributes
+    Built by :func:`design_gains` and :func:`loop_margins` (module notes).
+
+    Parameters
     ----------
-    loop_gain : float
-        ``L = k_p a/k`` (dimensionless).
-    integral_rate : float
-        ``ω_i = k_i/k_p`` (1/s).
-    kp, ki : float
-        Gains in pressure units (Pa per 1/m, Pa per (1/m)·s).
-    time_constant : float
-        ``τ`` of the model's slow mode (s).
-    delay : float
-        Measurement delay assumed (s).
-    crossover : float
-        Frequency where ``|L(e^{jωh})| = 1`` (rad/s); NaN when the loop gain stays below 1.
-    gain_margin : float
+    loop_gain : float [-]
+        ``L = k_p a/k``.
+    integral_rate : float [1/s]
+        ``ω_i = k_i/k_p``.
+    kp : float [Pa m]
+        Proportional gain in pressure units (Pa per 1/m).
+    ki : float [Pa m/s]
+        Integral gain in pressure units (Pa per (1/m)·s).
+    time_constant : float [s]
+        ``τ`` of the model's slow mode.
+    delay : float [s]
+        Measurement delay assumed.
+    crossover : float [rad/s]
+        Frequency where ``|L(e^{jωh})| = 1``; NaN when the loop gain stays below 1.
+    gain_margin : float [-]
         Factor by which the loop gain can grow before instability (inf if never).
-    phase_margin : float
-        Degrees (inf when there is no crossover).
-    feedthrough_gain : float
-        ``max_ω β |C S|``: below 1 the assumed fast dynamics cannot destabilize the loop.
+    phase_margin : float [deg]
+        Phase margin (inf when there is no crossover).
+    feedthrough_gain : float [-]
+        ``max_ω β |C S|``: below 1 the assumed fast dynamics cannot destabilize the loop
+        (the design keeps it at most 1/2).
     """
 
     loop_gain: float
@@ -80,7 +85,11 @@ class SegmentDesign:
 
     @property
     def safe(self) -> bool:
-        """Whether the margins meet the design's bounds."""
+        """Whether the margins meet the design's bounds.
+
+        True when the gain margin is at least 2, the phase margin at least 45° and the
+        feedthrough gain at most 1/2.
+        """
         return (
             self.gain_margin >= MIN_GAIN_MARGIN
             and self.phase_margin >= MIN_PHASE_MARGIN
@@ -88,7 +97,13 @@ class SegmentDesign:
         )
 
     def problems(self) -> list[str]:
-        """What falls short, in words."""
+        """What falls short of the design's bounds, in words.
+
+        Returns
+        -------
+        list of str
+            One sentence per margin that falls short (empty when :attr:`safe`).
+        """
         out = []
         if self.gain_margin < MIN_GAIN_MARGIN:
             out.append(f"gain margin {self.gain_margin:.2f} < {MIN_GAIN_MARGIN}")
@@ -107,15 +122,16 @@ class SegmentDesign:
 class GainDesign:
     """Gains of both segments and what they were designed for.
 
-    Attributes
+    Parameters
     ----------
     segments : (SegmentDesign, SegmentDesign)
-    control_period : float
-        ``h`` (s).
-    delay : float
-        Measurement delay assumed (s).
-    feedthrough : float
-        ``β`` (fraction of the static gain).
+        The loop of the (base, tip) segment.
+    control_period : float [s]
+        ``h``, the controller period.
+    delay : float [s]
+        Measurement delay assumed.
+    feedthrough : float [-]
+        ``β``, the unmodelled fast response assumed, a fraction of the static gain.
     """
 
     segments: tuple[SegmentDesign, SegmentDesign]
@@ -125,16 +141,29 @@ class GainDesign:
 
     @property
     def kp(self) -> tuple[float, float]:
-        """Proportional gains (Pa per 1/m)."""
+        """Proportional gains of the (base, tip) segment.
+
+        In Pa per 1/m (Pa m).
+        """
         return (self.segments[0].kp, self.segments[1].kp)
 
     @property
     def ki(self) -> tuple[float, float]:
-        """Integral gains (Pa per (1/m)·s)."""
+        """Integral gains of the (base, tip) segment.
+
+        In Pa per (1/m)·s (Pa m/s).
+        """
         return (self.segments[0].ki, self.segments[1].ki)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values (JSON-ready)."""
+        """The design as plain values (JSON-ready).
+
+        Returns
+        -------
+        dict
+            ``control_period`` (s), ``delay`` (s), ``feedthrough`` and ``segments``, a list of
+            two dicts of the :class:`SegmentDesign` fields (in their units).
+        """
         return {
             "control_period": self.control_period,
             "delay": self.delay,
@@ -143,7 +172,13 @@ class GainDesign:
         }
 
     def summary(self) -> str:
-        """One line per segment: gains and margins."""
+        """The design in words: one line per segment with its gains and margins.
+
+        Returns
+        -------
+        str
+            A header line (period and delay in ms, feedthrough), then one line per segment.
+        """
         lines = [
             f"gains for a {1e3 * self.control_period:g}-ms loop, measurement delay "
             f"{1e3 * self.delay:.1f} ms, unmodelled feedthrough {self.feedthrough:g}:"
@@ -203,7 +238,34 @@ def loop_margins(
     feedthrough: float = 0.3,
     centre: Any = None,
 ) -> GainDesign:
-    """The margins of given gains (Pa per 1/m, Pa per (1/m)·s) in the sampled loop."""
+    """The margins of given gains in the sampled loop.
+
+    The same measures as :func:`design_gains` reports, for gains chosen by hand; the inputs
+    are not checked.
+
+    Parameters
+    ----------
+    model : CiliumParams
+        The controller's model (identified).
+    kp : (float, float) [Pa m]
+        Proportional gains of the (base, tip) segment (Pa per 1/m).
+    ki : (float, float) [Pa m/s]
+        Integral gains (Pa per (1/m)·s); the integral rate is ``ki/kp`` (0 where ``kp`` is
+        not > 0).
+    control_period : float [s]
+        Controller period ``h``, > 0.
+    delay : float [s]
+        Measurement delay, >= 0 (default 0; see :func:`design_gains`).
+    feedthrough : float [-]
+        ``β``, the unmodelled fast response as a fraction of the static gain (default 0.3).
+    centre : (float, float) or None, optional [1/m]
+        Curvatures where the time constants are taken (default: the middle of the reach).
+
+    Returns
+    -------
+    GainDesign
+        The given gains with their loops' margins.
+    """
     centre = _centre(model) if centre is None else centre
     taus = _time_constants(model, centre)
     segments = []
@@ -238,22 +300,29 @@ def design_gains(
     ----------
     model : CiliumParams
         The controller's model (identified).
-    control_period : float
-        Controller period ``h`` (s), > 0.
-    delay : float
-        Measurement delay (s), >= 0: the sensing latency plus half the frame interval (a
-        1-frame-late 100-fps camera: 15 ms; ``cilia.Sensing.delay`` gives it).
-    feedthrough : float
+    control_period : float [s]
+        Controller period ``h``, > 0 (default 1e-3).
+    delay : float [s]
+        Measurement delay, >= 0 (default 0): the sensing latency plus half the frame interval
+        (a 1-frame-late 100-fps camera: 15 ms; ``cilia.Sensing.delay`` gives it).
+    feedthrough : float [-]
         ``β``, the unmodelled fast response as a fraction of the static gain, in [0, 1]
         (default 0.3: a segment-mean curvature of a rod moves up to that much within a few
         milliseconds beyond what the lag predicts).
-    centre : (float, float), optional
-        Curvatures (1/m) where the time constants are taken (default: the middle of the
-        reach).
+    centre : (float, float) or None, optional [1/m]
+        Curvatures where the time constants are taken (default: the middle of the reach).
 
     Returns
     -------
     GainDesign
+        Per segment, the largest loop gain (at most 100) that keeps a gain margin >= 2, a
+        phase margin >= 45° and a feedthrough gain <= 1/2, with its integral rate and
+        margins.
+
+    Raises
+    ------
+    ValueError
+        A ``control_period``, ``delay`` or ``feedthrough`` out of its range.
     """
     control_period = _check.positive(control_period, "control_period")
     delay = _check.non_negative(delay, "delay")

@@ -11,6 +11,18 @@ record in a :class:`SimulationResult`. Two controller timings (DESIGN.md §6):
 The paper's computed-torque law only works in the second: with mg-scale masses in glycerol the
 plant's velocity relaxes within ``M/D ≈ 25 µs``, so a held pressure realizes a fraction of the
 commanded acceleration. The ``'robust'`` law (feed-forward on the reference + PI) works sampled.
+
+Constants:
+
+``DEFAULT_MEMORY_BUDGET``
+    Bytes a simulation's in-memory record may take (``2 << 30``, 2 GiB) unless
+    ``memory_budget=`` or the environment variable ``CILIA_MEMORY_BUDGET`` (bytes) says
+    otherwise. A run whose record would not fit is refused before it starts, with the record
+    period that would fit; ``stream_to=`` writes the record to a file as the run goes instead
+    (constant memory).
+``INTEGRATORS``
+    The plant integrators :func:`simulate` and :func:`simulate_batch` accept:
+    ``('auto', 'rk4', 'ros2')``.
 """
 
 from __future__ import annotations
@@ -130,19 +142,33 @@ class Trapezoid:
 
     Parameters
     ----------
-    amplitude : tuple of float
-        Peak minus baseline pressure of the (base, tip) segment (Pa).
-    period : float
-        Period (s), > 0.
-    rise, hold, fall : float
-        Durations as fractions of the period, >= 0, summing to <= 1; the rest is the remainder.
-    baseline : tuple of float
-        Gauge pressure at rest (Pa).
-    delay : float
-        Time of the first rise's start (s); in video time, where the wave sits in the video.
-    cycles : int or None
-        Number of cycles driven from ``delay`` on; ``None`` for an endless wave. Outside them
-        the pressure is at its baseline and the valves are silent.
+    amplitude : (float, float) [Pa]
+        Peak minus baseline pressure of the (base, tip) segment. Default ``(120e3, 140e3)``.
+    period : float [s]
+        Period, > 0. Default 8.
+    rise, hold, fall : float [-]
+        Durations as fractions of the period, >= 0, summing to <= 1; the rest of the period is
+        spent at rest. Defaults 0.1, 0.4 and 0.1.
+    baseline : (float, float) [Pa]
+        Gauge pressure at rest of the (base, tip) segment. Default ``(0, 0)``.
+    delay : float [s]
+        Time of the first rise's start; in video time, where the wave sits in the video.
+        Default 0.
+    cycles : int or None, optional
+        Number of cycles driven from ``delay`` on (an integral float such as 2.0 is accepted),
+        >= 1; ``None`` (default) for an endless wave. Outside them the pressure is at its
+        baseline and the valves are silent.
+
+    Raises
+    ------
+    ValueError
+        A field is not a finite number (or pair of numbers), ``cycles`` is not a whole number
+        >= 1, or the core rejects the wave (the message names the field).
+
+    Notes
+    -----
+    Calling the wave, ``wave(t)``, gives the pressures (Pa) at times ``t`` (s): a ``(2,)``
+    array for a scalar ``t``, shape ``t.shape + (2,)`` for an array (see :meth:`pressures`).
     """
 
     amplitude: tuple[float, float] = (120e3, 140e3)
@@ -173,7 +199,13 @@ class Trapezoid:
         _cilia.trapezoid_sample(self.to_dict(), np.zeros(1))
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values for the core."""
+        """The wave as plain values for the core.
+
+        Returns
+        -------
+        dict
+            The fields by name, ``amplitude`` and ``baseline`` as lists (Pa); times in s.
+        """
         d = dataclasses.asdict(self)
         d["amplitude"] = list(self.amplitude)
         d["baseline"] = list(self.baseline)
@@ -188,36 +220,48 @@ class Trapezoid:
         return out[0] if np.ndim(t) == 0 else out.reshape((*np.shape(t), 2))
 
     def pressures(self, times: ArrayLike) -> Array:
-        """Gauge pressures ``(P1, P2)`` (Pa) at ``times``; the same as calling the wave.
+        """Gauge pressures ``(P1, P2)`` at ``times``; the same as calling the wave.
 
         Parameters
         ----------
-        times : array_like, shape (N,)
-            Times (s).
+        times : float or array_like, shape (N,) [s]
+            Times, finite.
 
         Returns
         -------
-        ndarray, shape (N, 2)
+        ndarray, shape (N, 2) [Pa]
+            The pressures of the (base, tip) segment at each time; shape ``(2,)`` for a scalar
+            time (in general ``times.shape + (2,)``).
         """
         return self(times)
 
     def phase(self, times: ArrayLike) -> Array:
         """Phase in ``[0, 1)`` at ``times``, 0 at the start of a rise (also outside the cycles).
 
+        Parameters
+        ----------
+        times : float or array_like [s]
+            Times, finite.
+
         Returns
         -------
-        ndarray
-            Same shape as ``times``.
+        ndarray [-]
+            The phase as a fraction of the period, of the same shape as ``times``.
         """
         return _cilia.trapezoid_phase(self.to_dict(), self._times(times)).reshape(np.shape(times))
 
     def shape(self, times: ArrayLike) -> Array:
         """Normalised wave in ``[0, 1]`` at ``times``: 0 at rest, 1 holding, 0 outside the cycles.
 
+        Parameters
+        ----------
+        times : float or array_like [s]
+            Times, finite.
+
         Returns
         -------
-        ndarray
-            Same shape as ``times``.
+        ndarray [-]
+            The level, of the same shape as ``times``.
         """
         return _cilia.trapezoid_level(self.to_dict(), self._times(times)).reshape(np.shape(times))
 
@@ -226,17 +270,27 @@ class Trapezoid:
 
         Returns
         -------
-        ndarray, shape (4,)
+        ndarray, shape (4,) [s]
             Start of rise, of hold, of fall and of rest: ``[0, r, r + h, r + h + f] * period``;
             a zero-length phase repeats a time.
         """
         return np.array(_cilia.trapezoid_switch_offsets(self.to_dict()))
 
     def switch_times(self, start: float, stop: float) -> Array:
-        """All valve switching times in ``[start, stop)`` (s), strictly increasing.
+        """All valve switching times in ``[start, stop)``, strictly increasing.
 
         Every driven cycle switches at its :meth:`switch_offsets`; a zero-length phase gives one
         time, not two.
+
+        Parameters
+        ----------
+        start, stop : float [s]
+            The window, ``start`` included and ``stop`` excluded.
+
+        Returns
+        -------
+        ndarray [s]
+            The switching times, strictly increasing.
 
         Raises
         ------
@@ -246,7 +300,18 @@ class Trapezoid:
         return _cilia.trapezoid_switch_times(self.to_dict(), float(start), float(stop))
 
     def shifted(self, delay: float) -> Trapezoid:
-        """The same wave with its first rise at ``delay`` (s)."""
+        """The same wave with its first rise at ``delay``.
+
+        Parameters
+        ----------
+        delay : float [s]
+            The new wave's ``delay``: the time its first rise starts.
+
+        Returns
+        -------
+        Trapezoid
+            A copy with only ``delay`` changed.
+        """
         return dataclasses.replace(self, delay=float(delay))
 
 
@@ -260,46 +325,71 @@ class Controller:
         differ from the plant it drives.
     path : TipLoop
         Desired tip loop (``TipLoop.design(cilium, f)``, ``TipLoop.cartesian(...)``, ...).
-    law : {'paper', 'robust'}
-        ``'paper'``: computed torque (eq. 5), gains ``kp = kd = 100`` unless given; its
+    law : {'paper', 'robust'}, optional
+        ``'paper'`` (default): computed torque (eq. 5), gains ``kp = kd = 100`` unless given; its
         reference is the paper's tip-space CLIK (eq. 4). It works only in continuous time on
         its own model (DESIGN.md §6): it is the reference, not the law for a real cilium.
         ``'robust'``: the model's inverse dynamics along the reference plus per-segment PI(D) in
         pressure units, with gains designed for the sampled loop (:mod:`cilia.gains`) from
         ``control_period``, ``sensing`` and ``feedthrough`` unless ``kp``/``ki`` or
         ``loop_gain``/``integral_rate`` are given (then their margins are checked and a
-        warning says when they are unsafe); its reference converges in curvature space on the
-        loop's reachable branch.
-    kp, ki, kd : float or (float, float), optional
-        Gains in pressure units (Pa per 1/m, Pa per (1/m)·s, Pa per 1/(m·s)).
-    loop_gain, integral_rate, derivative_time : float, optional
-        Robust law: ``kp = loop_gain·k/a``, ``ki = kp·integral_rate`` (1/s),
-        ``kd = kp·derivative_time`` (s, default 0).
-    kappa : float
-        Reference convergence rate (1/s); the paper uses 10.
+        ``RuntimeWarning`` says when they are unsafe); its reference converges in curvature
+        space on the loop's reachable branch. ``'computed_torque'`` and ``'feedforward_pid'``
+        are accepted as aliases of the two.
+    kp : float or (float, float), optional [Pa m (robust) or 1/s^2 (paper)]
+        Proportional gain, >= 0. Robust law: in pressure units (Pa per 1/m), one number for
+        both segments or one per segment; default designed. Paper's law: ``κ_P`` of eq. 5 on
+        the curvature error in acceleration units, one number; default 100.
+    ki : float or (float, float), optional [Pa m/s]
+        Robust law only: integral gain in pressure units (Pa per (1/m)·s), >= 0; default
+        designed.
+    kd : float or (float, float), optional [Pa m s (robust) or 1/s (paper)]
+        Derivative gain, >= 0. Robust law: in pressure units (Pa per 1/(m·s)), default from
+        ``derivative_time``. Paper's law: ``κ_D`` of eq. 5 on the curvature-rate error, one
+        number; default 100.
+    loop_gain : float, optional [-]
+        Robust law only: ``kp = loop_gain·k/a`` per segment (``k/a`` the model's static gain,
+        the pressure per unit curvature), unless ``kp`` is given.
+    integral_rate : float, optional [1/s]
+        Robust law only: ``ki = kp·integral_rate``, unless ``ki`` is given; without either,
+        each segment's designed integral rate.
+    derivative_time : float [s]
+        Robust law: ``kd`` when ``kd`` is not given, as ``1.5·(k/a)·derivative_time`` per
+        segment (the core's default loop gain of 1.5 times the model's static gain, not the
+        ``kp`` in use). Default 0 (no derivative action).
+    kappa : float [1/s]
+        Reference convergence rate, > 0; the paper uses 10 (the default).
+    singular_threshold : float [-]
+        The tip-space reference damps its inverse Jacobian where the smallest singular value
+        of ``J_tip`` falls below ``singular_threshold·(L1 + L2)²/2``; in [0, 1), default 0.02.
+        The design loop never comes near it; the straight pose is at 0.
     reference : {'tip', 'curvature'}, optional
         Where the reference converges (default: 'tip' for the paper's law, 'curvature' for the
         robust law).
-    control_period : float
-        The period the robust law's gains are designed for (s); run it at that period.
+    control_period : float [s]
+        The period the robust law's gains are designed for, > 0 (default 1e-3); run it at that
+        period.
     sensing : Sensing, optional
         The measurement the gains must tolerate (latency plus half a frame interval of
         delay); default: a measurement every period, no latency.
-    feedthrough : float
+    feedthrough : float [-]
         Unmodelled fast response the gains must tolerate, a fraction of the static gain in
         [0, 1] (default 0.3; see :mod:`cilia.gains`).
     check_reach : bool
         Refuse (``ValueError``, naming the largest feasible area ratio) a loop whose inverse
-        dynamics on the model needs pressures outside the valve limits.
-    tip_learning : float, optional
-        Rate (1/cycles, 0 turns it off) at which measured tips correct the reference's
-        curvature branch (``rust/tip_learning.rs``): the real tip of a continuum cilium sits
-        off the PCC tip of its curvatures while it moves. Default: 0.5 with the curvature
-        reference (the robust law), off otherwise. :func:`cilia.simulate_external` feeds it
-        the tips a plant reports; a rig calls :meth:`learn_tip`.
+        dynamics on the model needs pressures outside the valve limits. Default True.
+    tip_learning : float or None, optional [1/cycle]
+        Rate in [0, 10] (0 turns it off) at which measured tips correct the reference's
+        curvature branch (``rust/tip_learning.rs``): each harmonic of the tip error falls by
+        ``e`` in ``1/tip_learning`` cycles. The real tip of a continuum cilium sits off the PCC
+        tip of its curvatures while it moves. Default: 0.5 with the curvature reference (the
+        robust law), off otherwise; a rate > 0 needs ``reference='curvature'``.
+        :func:`cilia.simulate_external` feeds it the tips a plant reports; a rig calls
+        :meth:`learn_tip`.
     adapt : bool or dict, optional
         Online adaptation of the model's ``k_i/a_i`` and ``d_i/a_i`` (the paper's stated
-        future work): ``True`` for the defaults, or a dict overriding some of them:
+        future work): ``True`` for the defaults, or a dict overriding some of them (default
+        False, no adaptation):
 
         ``forgetting_time`` (s, default 1.0)
             Data this old weigh ``1/e`` (exponential forgetting, independent of the rate).
@@ -338,11 +428,26 @@ class Controller:
     Attributes
     ----------
     design : GainDesign or None
-        The robust law's gains and margins.
+        The robust law's gains and margins (``None`` for the paper's law).
+    params : CiliumParams
+        The controller's model (``model``).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (the message names the argument), or, with ``check_reach``, a loop out
+        of the model's reach.
+
+    Warns
+    -----
+    RuntimeWarning
+        Robust law with gains given by hand whose margins fall short of the design's bounds
+        (the warning gives the largest safe loop gains).
 
     Notes
     -----
-    ``step(t, q, qd)`` performs one update and returns the saturated pressures (Pa) as a
+    ``step(t, q, qd)`` performs one update with the measured curvatures ``q`` (1/m) and their
+    rates ``qd`` (1/(m s)) at time ``t`` (s) and returns the saturated pressures (Pa) as a
     ``(2,)`` array; ``step_values(t, q1, q2, qd1, qd2)`` returns a tuple with less overhead.
     The first call after construction or :meth:`reset` starts the reference at ``q`` (and the
     adaptation at multipliers 1).
@@ -490,18 +595,57 @@ class Controller:
         self.step_values = self._inner.step_values
 
     def learn_tip(self, t: float, tip: ArrayLike) -> None:
-        """Learns from the tip (m) measured at time ``t`` (s): see ``tip_learning``."""
+        """Learns from a measured tip: the branch correction of ``tip_learning``.
+
+        A no-op when tip learning is off, before the first update, or while a valve is
+        saturated.
+
+        Parameters
+        ----------
+        t : float [s]
+            Time the tip was measured (its exposure).
+        tip : array_like, shape (2,) [m]
+            The measured tip position ``(x, y)``.
+
+        Raises
+        ------
+        ValueError
+            The core rejected the tip or its time.
+        """
         self._inner.learn_tip(float(t), np.asarray(tip, dtype=np.float64))
 
     @property
     def tip_correction(self) -> dict[str, Any] | None:
-        """The learned branch correction (``cos``/``sin`` coefficients, 1/m), if any."""
+        """The learned branch correction, if any.
+
+        ``{'cos': [[dq1, dq2], ...], 'sin': [...]}``: the Fourier coefficients (1/m) of the
+        correction of the reference's curvature branch in the loop's phase, the mean at
+        ``cos`` index 0 (``sin`` index 0 unused); ``None`` without tip learning or before the
+        first update.
+        """
         return self._inner.tip_correction
 
     def reset(
         self, t: float = 0.0, q: ArrayLike | None = None, qd: ArrayLike | None = None
     ) -> None:
-        """Restarts the reference at ``q`` (default: straight) at time ``t``."""
+        """Restarts the reference at ``q`` at time ``t``.
+
+        Also clears :attr:`last`.
+
+        Parameters
+        ----------
+        t : float [s]
+            Time of the restart, finite. Default 0.
+        q : array_like, shape (2,), optional [1/m]
+            Curvatures the reference starts at. Default: straight, ``(0, 0)``.
+        qd : array_like, shape (2,), optional [1/(m s)]
+            Curvature rates at the start. Default ``(0, 0)``.
+
+        Raises
+        ------
+        ValueError
+            A non-finite time or a bad ``q`` or ``qd``.
+        """
         self._inner.reset(t, q, qd)
 
     @property
@@ -511,17 +655,31 @@ class Controller:
 
     @property
     def law(self) -> str:
-        """``'paper'`` or ``'robust'``."""
+        """The control law's name.
+
+        ``'paper'`` or ``'robust'`` (also when constructed with an alias).
+        """
         return self._inner.law
 
     @property
     def gains(self) -> dict[str, Any]:
-        """The gains in use."""
+        """The gains in use.
+
+        A dict with ``kp`` and ``kd`` (paper's law: numbers, 1/s² and 1/s) or ``kp``, ``ki``
+        and ``kd`` per segment (robust law: Pa m, Pa m/s and Pa m s), and ``kappa`` (1/s).
+        """
         return self._inner.gains
 
     @property
     def last(self) -> dict[str, Any] | None:
-        """Details of the last update (reference, unsaturated pressure, condition number...)."""
+        """Details of the last update, or ``None`` before the first.
+
+        A dict with ``pressure`` (saturated, Pa), ``unsaturated`` (Pa), ``saturated``
+        (bools), the reference ``q_ref`` (1/m), ``qd_ref`` (1/(m s)), ``qdd_ref``
+        (1/(m s²)) and ``tip_ref`` (m), the condition number ``condition`` of ``J_tip(q̄)``,
+        ``damping`` (the reference's singularity damping) and, with adaptation,
+        ``stiffness_scale`` and ``damping_scale`` (dimensionless).
+        """
         return self._inner.last
 
     @property
@@ -545,19 +703,26 @@ class Controller:
 class Metrics:
     """Measures of one run over its last full cycle (the paper's Figs. 5–6).
 
-    Attributes
+    The core computes them (:func:`simulate` and the other runs build them with
+    :meth:`from_dict`); the closed-loop measures are ``None`` for an open-loop run.
+
+    Parameters
     ----------
-    swept_area : float
-        Signed area swept by the tip over the last cycle (m^2), positive counter-clockwise.
-    desired_area, area_ratio : float or None
-        The desired loop's signed area and ``swept_area / desired_area`` (closed loop).
-    tracking_rms, tracking_max : float or None
-        Tip tracking error ``|x̄ − x|`` over the last cycle (m).
-    convergence_time : float or None
-        Time after which the tip error stays below 2% of the loop's size (s).
-    mean_pressure, rms_pressure, peak_pressure : (float, float)
-        Applied pressure statistics over the last cycle (Pa).
-    saturation_fraction : (float, float)
+    swept_area : float [m^2]
+        Signed area swept by the tip over the last cycle, positive counter-clockwise.
+    desired_area : float or None [m^2]
+        The desired loop's signed area (closed loop).
+    area_ratio : float or None [-]
+        ``swept_area / desired_area`` (closed loop).
+    tracking_rms, tracking_max : float or None [m]
+        RMS and largest tip tracking error ``|x̄ − x|`` over the last cycle (closed loop).
+    convergence_time : float or None [s]
+        Time from the record's start after which the tip error stays at or below the
+        tolerance, by default 2% of the loop's size (of the diameter of a disc of the desired
+        area); ``None`` when the last sample is off by more.
+    mean_pressure, rms_pressure, peak_pressure : (float, float) [Pa]
+        Applied pressure statistics over the last cycle, per segment.
+    saturation_fraction : (float, float) [-]
         Fraction of the run's samples with each valve saturated.
     full_cycle : bool
         Whether the record covered a full cycle.
@@ -577,11 +742,28 @@ class Metrics:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Metrics:
-        """From the core's dict."""
+        """Builds the metrics from the core's dict.
+
+        Parameters
+        ----------
+        d : dict
+            A value for every field, by name (extra keys are ignored).
+
+        Returns
+        -------
+        Metrics
+            The metrics.
+        """
         return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
 
     def to_dict(self) -> dict[str, Any]:
-        """As plain values (JSON-ready)."""
+        """The metrics as plain values (JSON-ready).
+
+        Returns
+        -------
+        dict
+            Every field by name, in the units above.
+        """
         return dataclasses.asdict(self)
 
 
@@ -608,42 +790,54 @@ _ARRAYS = (
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """A recorded run (python-control style): ``t, q, P = result`` unpacks time, curvatures
-    and applied pressures.
+    """A recorded run (python-control style): ``t, q, P = result`` unpacks it.
 
-    Attributes
+    Unpacking gives time, curvatures and applied pressures. Each array has one row per
+    recorded sample (``T`` of them); the second axis is the (base, tip) segment.
+
+    Parameters
     ----------
-    time : (T,) array
-        Sample times (s).
-    q, qd : (T, 2) arrays
-        Curvatures (1/m) and their rates.
-    pressure : (T, 2) array
-        Pressure acting on the plant (after valve dynamics) (Pa).
-    command, unsaturated : (T, 2) arrays
-        The controller's saturated command and what it asked for (Pa).
-    saturated : (T, 2) bool array
+    time : ndarray, shape (T,) [s]
+        Sample times.
+    q : ndarray, shape (T, 2) [1/m]
+        Curvatures.
+    qd : ndarray, shape (T, 2) [1/(m s)]
+        Curvature rates (external loops: the estimate the controller used).
+    pressure : ndarray, shape (T, 2) [Pa]
+        Pressure acting on the plant (after valve dynamics).
+    command, unsaturated : ndarray, shape (T, 2) [Pa]
+        The controller's saturated command and what it asked for.
+    saturated : ndarray of bool, shape (T, 2) [-]
         Which valves were at a limit.
-    tip : (T, 2) array
-        Tip positions (m).
-    q_ref, qd_ref, qdd_ref, tip_ref : (T, 2) arrays or None
-        The reference (closed loop only): ``q̄, q̄', q̄''`` and the desired tip ``x̄``.
-    condition : (T,) array or None
-        Condition number of ``J_tip(q̄)``.
-    q_measured, q_estimate : (T, 2) arrays or None
-        External loops (:func:`cilia.simulate_external`): the measurement the controller
-        received at each update (NaN where none arrived) and the state estimate it used.
-    stiffness_scale, damping_scale : (T, 2) arrays or None
-        Adaptive controllers: the multipliers on the model's elastic and damping terms that
-        the command in force used (dimensionless).
-    metrics : Metrics
+    tip : ndarray, shape (T, 2) [m]
+        Tip positions.
+    q_ref : ndarray, shape (T, 2), or None [1/m]
+        The reference curvatures ``q̄`` (closed loop only).
+    qd_ref : ndarray, shape (T, 2), or None [1/(m s)]
+        The reference's rates ``q̄'`` (closed loop only).
+    qdd_ref : ndarray, shape (T, 2), or None [1/(m s^2)]
+        The reference's accelerations ``q̄''`` (closed loop only).
+    tip_ref : ndarray, shape (T, 2), or None [m]
+        The desired tip ``x̄`` (closed loop only).
+    condition : ndarray, shape (T,), or None [-]
+        Condition number of ``J_tip(q̄)`` (closed loop only).
+    metrics : Metrics or None
         Measures over the last full ``period``.
-    period : float
-        Cycle used for the metrics (s).
-    integrator : str or None
+    period : float [s]
+        Cycle used for the metrics (0 when there was none).
+    q_measured : ndarray, shape (T, 2), or None, optional [1/m]
+        External loops (:func:`cilia.simulate_external`): the measurement the controller
+        received at each update (NaN where none arrived).
+    q_estimate : ndarray, shape (T, 2), or None, optional [1/m]
+        External loops: the state estimate the controller used.
+    stiffness_scale, damping_scale : ndarray, shape (T, 2), or None, optional [-]
+        Adaptive controllers: the multipliers on the model's elastic and damping terms that
+        the command in force used.
+    integrator : str or None, optional
         How the plant was integrated: ``'rk4'`` or ``'ros2'`` (see :func:`simulate`);
         ``None`` for plants integrated elsewhere (the rod).
-    dt : float or None
-        The plant step it used (s).
+    dt : float or None, optional [s]
+        The plant step it used.
     """
 
     time: Array
@@ -670,7 +864,20 @@ class SimulationResult:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimulationResult:
-        """From the core's dict of arrays."""
+        """Builds a result from the core's dict of arrays.
+
+        Parameters
+        ----------
+        d : dict
+            The arrays by field name (missing ones become ``None``), and optionally
+            ``metrics`` (the core's metrics dict), ``period`` (s), ``integrator`` and ``dt``
+            (s).
+
+        Returns
+        -------
+        SimulationResult
+            The result.
+        """
         metrics = Metrics.from_dict(d["metrics"]) if "metrics" in d else None
         kwargs = {k: d.get(k) for k in _ARRAYS}
         period = float(d.get("period", 0.0) or 0.0)
@@ -688,11 +895,34 @@ class SimulationResult:
 
     @property
     def closed_loop(self) -> bool:
-        """Whether the run had a reference."""
+        """Whether the run had a reference.
+
+        True when :attr:`tip_ref` was recorded.
+        """
         return self.tip_ref is not None
 
     def metrics_over(self, period: float, tolerance: float | None = None) -> Metrics:
-        """Metrics over another final window ``period`` (s)."""
+        """Metrics over another final window ``period``.
+
+        Parameters
+        ----------
+        period : float [s]
+            Length of the final window, > 0.
+        tolerance : float or None, optional [m]
+            Tip error below which the run counts as converged (``convergence_time``).
+            Default: 2% of the diameter of a disc of the desired loop's area (0 open loop).
+
+        Returns
+        -------
+        Metrics
+            The metrics over the window (``saturation_fraction`` and ``convergence_time`` over
+            the whole record).
+
+        Raises
+        ------
+        ValueError
+            A ``period`` that is not finite and > 0, or a record of fewer than 2 samples.
+        """
         area = self.metrics.desired_area if self.metrics else None
         d = _cilia.metrics(
             self.time,
@@ -711,8 +941,8 @@ class SimulationResult:
 
         Parameters
         ----------
-        period : float, optional
-            Cycle length (s); default the run's :attr:`period`.
+        period : float or None, optional [s]
+            Cycle length, > 0; default the run's :attr:`period`.
 
         Returns
         -------
@@ -748,31 +978,75 @@ class SimulationResult:
         return out
 
     def arrays(self) -> dict[str, Array]:
-        """The recorded arrays by name (closed-loop arrays only when present)."""
+        """The recorded arrays by name.
+
+        Returns
+        -------
+        dict of str to ndarray
+            Every array field that is not ``None`` (closed-loop, external-loop and adaptation
+            arrays only when present), in the units of the fields.
+        """
         return {k: getattr(self, k) for k in _ARRAYS if getattr(self, k) is not None}
 
     def save_npz(self, path: str | Path) -> Path:
-        """Writes all arrays to a compressed ``.npz`` (atomically)."""
+        """Writes all arrays to a compressed ``.npz`` file, atomically.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write (replaced if it exists).
+
+        Returns
+        -------
+        Path
+            ``path``, as a :class:`~pathlib.Path`.
+        """
         p = Path(path)
         with atomic_open(p, "wb") as f:
             f.write(self.npz_bytes())
         return p
 
     def npz_bytes(self) -> bytes:
-        """The arrays as the bytes of a compressed ``.npz`` file."""
+        """The arrays as the bytes of a compressed ``.npz`` file.
+
+        Returns
+        -------
+        bytes
+            The file's content, one entry per array of :meth:`arrays`.
+        """
         buf = io.BytesIO()
         np.savez_compressed(buf, **self.arrays())
         return buf.getvalue()
 
     def save_csv(self, path: str | Path) -> Path:
-        """Writes the arrays as CSV columns (``q1, q2, ...``), atomically."""
+        """Writes the arrays as CSV columns (``time, q1, q2, ...``), atomically.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file to write (replaced if it exists); its content is :meth:`csv_bytes`.
+
+        Returns
+        -------
+        Path
+            ``path``, as a :class:`~pathlib.Path`.
+        """
         p = Path(path)
         with atomic_open(p, "wb") as f:
             f.write(self.csv_bytes())
         return p
 
     def csv_bytes(self) -> bytes:
-        """The arrays as the bytes of a CSV file with columns ``time, q1, q2, ...``."""
+        """The arrays as the bytes of a CSV file with columns ``time, q1, q2, ...``.
+
+        Returns
+        -------
+        bytes
+            UTF-8 text: a header line of column names, then one line per sample. A ``(T,)``
+            array is one column, a ``(T, 2)`` array two (its name with ``1`` and ``2``
+            appended); values in the fields' units with 10 significant digits, booleans as
+            0 and 1.
+        """
         cols: list[tuple[str, Array]] = []
         for name, a in self.arrays().items():
             a = np.asarray(a)
@@ -920,12 +1194,45 @@ def simulate(
     ----------
     plant : CiliumParams, optional
         The simulated cilium (default: the shipped default).
-    duration : float
-        Simulated time (s).
-    dt : float, optional
-        Plant step (s). For RK4 (default 5e-5 s) the default cilium needs ``dt <= 5.4e-5`` s
+    duration : float [s]
+        Simulated time, > 0.
+    dt : float or None, optional [s]
+        Plant step. For RK4 (default 5e-5 s) the default cilium needs ``dt <= 5.4e-5`` s
         with sampled control; an unstable step is diagnosed with the step that would work.
-    integrator : {'auto', 'rk4', 'ros2'}
+    pressure : Trapezoid, callable or array_like, shape (M, 2), optional [Pa]
+        Open-loop input: a trapezoid, a function ``f(t) -> (P1, P2)`` of the time (s) sampled
+        every ``pressure_step``, or samples every ``pressure_step`` seconds (held).
+    pressure_step : float or None, optional [s]
+        Sample period of a callable or array ``pressure``, > 0 (default ``control_period``,
+        else ``dt``); with ``integrator='auto'`` also the step ROS2 takes open loop.
+    controller : Controller, optional
+        Closed loop (exactly one of ``pressure`` and ``controller``).
+    timing : {'sampled', 'continuous'}, optional
+        See the module notes. Default ``'sampled'``.
+    control_period, record_period : float or None, optional [s]
+        Controller and recording periods (whole multiples of ``dt``; default every step).
+    valve_time_constant : float [s]
+        First-order valve lag; 0 (default) for ideal valves.
+    x0 : array_like, shape (4,), optional [1/m, 1/m, 1/(m s), 1/(m s)]
+        Initial ``(q1, q2, qd1, qd2)`` (default: straight, at rest).
+    period : float or None, optional [s]
+        Cycle for the metrics, > 0 (default: the loop's or trapezoid's period).
+    progress : bool or callable, optional
+        Show a progress bar (or call ``progress(fraction)`` with the fraction done, 0 to 1).
+        Default False.
+    memory_budget : int, optional
+        Bytes the in-memory record may take (default :data:`DEFAULT_MEMORY_BUDGET`, 2 GiB, or
+        the environment variable ``CILIA_MEMORY_BUDGET``), in ``[1, 2**62]``; a run beyond it
+        is refused before it starts, with the record period that would fit.
+    stream_to : str or Path, optional
+        Write the record to this ``.npy`` file as the run goes (constant memory; see
+        :mod:`cilia.stream`); the result's arrays are then memory-mapped views of the file.
+        The file appears only once the run succeeded.
+    max_saturation : float [s]
+        Closed loop: longest a valve may stay saturated without a break (> 0; ``inf`` for
+        no limit) before the run stops with ``SimulationError(kind='saturated')``: a reference
+        the valves cannot follow is an error, not a result (default 1 s).
+    integrator : {'auto', 'rk4', 'ros2'}, optional
         How the plant advances. ``'rk4'``: classical RK4 at ``dt``, the paper's reference.
         ``'ros2'``: the L-stable Rosenbrock step of the core, which takes the control period
         itself as its step (sampled control and ideal valves only; ``dt`` defaults to
@@ -935,35 +1242,12 @@ def simulate(
         timing is sampled, valves are ideal, ``record_period`` is a multiple of that period
         and the law is not the paper's (whose sampled behaviour lives in the fast mode ROS2
         damps); RK4 otherwise. The result's ``integrator`` and ``dt`` say which was used.
-    pressure : Trapezoid, callable or (M, 2) array, optional
-        Open-loop input: a trapezoid, a function ``f(t) -> (P1, P2)`` sampled every
-        ``pressure_step`` (default ``control_period`` or ``dt``), or samples every
-        ``pressure_step`` seconds (held).
-    controller : Controller, optional
-        Closed loop (exactly one of ``pressure`` and ``controller``).
-    timing : {'sampled', 'continuous'}
-        See the module notes.
-    control_period, record_period : float, optional
-        Controller and recording periods (whole multiples of ``dt``; default every step).
-    valve_time_constant : float
-        First-order valve lag (s); 0 for ideal valves.
-    x0 : (4,) array, optional
-        Initial ``(q1, q2, qd1, qd2)`` (default: straight, at rest).
-    period : float, optional
-        Cycle for the metrics (default: the loop's or trapezoid's period).
-    progress : bool or callable
-        Show a progress bar (or call ``progress(fraction)``).
-    memory_budget : int, optional
-        Bytes the in-memory record may take (default :data:`DEFAULT_MEMORY_BUDGET`, 2 GiB, or
-        ``CILIA_MEMORY_BUDGET``); a run beyond it is refused before it starts.
-    stream_to : path, optional
-        Write the record to this ``.npy`` file as the run goes (constant memory; see
-        :mod:`cilia.stream`); the result's arrays are then memory-mapped views of the file.
-        The file appears only once the run succeeded.
-    max_saturation : float
-        Closed loop: longest a valve may stay saturated without a break (s, > 0; ``inf`` for
-        no limit) before the run stops with ``SimulationError(kind='saturated')``: a reference
-        the valves cannot follow is an error, not a result (default 1 s).
+
+    Returns
+    -------
+    SimulationResult
+        The record and its :class:`Metrics` over the last full ``period``
+        (``saturation_fraction`` and ``convergence_time`` over the whole run).
 
     Raises
     ------
@@ -1104,18 +1388,64 @@ def simulate_batch(
 ) -> dict[str, Any]:
     """Runs many plants in parallel (one Rust thread per core) and stacks the results.
 
-    Give either one ``Controller`` per plant or one ``pressure`` trapezoid for all. Returns a
-    dict with stacked arrays ``(B, T, ...)`` for each recorded quantity, ``metrics`` (a list of
-    :class:`Metrics` or ``None``), ``errors`` (a list of messages or ``None``), ``error_kinds``
-    (each failed run's ``SimulationError.kind``, else ``None``), ``ok``
-    (a bool array), and ``integrator`` and ``dt`` (how the plants were integrated; ``integrator``
-    and ``dt`` as in :func:`simulate`, where ``'auto'`` takes ROS2 at ``control_period``). With
-    ``on_error='nan'`` failed runs are NaN-filled instead of raising. All records together must
-    fit in ``memory_budget`` (see :func:`simulate`); runs whose valves stay saturated longer
-    than ``max_saturation`` fail (see :func:`simulate`). ``records=False`` keeps only each run's
-    metrics (no arrays; one record per thread in memory at a time): what Monte Carlo studies
-    need. Ctrl-C (or SIGTERM under the ``cilia`` command) stops every run within a millisecond
-    or so and raises.
+    Give either one ``Controller`` per plant or one ``pressure`` trapezoid for all. All records
+    together must fit in ``memory_budget``. Ctrl-C (or SIGTERM under the ``cilia`` command)
+    stops every run within a millisecond or so and raises.
+
+    Parameters
+    ----------
+    plants : sequence of CiliumParams
+        The simulated cilia, at least one.
+    duration : float [s]
+        Simulated time of each run, > 0.
+    dt : float or None, optional [s]
+        Plant step, as in :func:`simulate` (where ``'auto'`` takes ROS2 at
+        ``control_period``).
+    controllers : sequence of Controller, optional
+        Closed loop: one controller per plant.
+    pressure : Trapezoid, optional
+        Open loop: one trapezoidal input for every plant (exactly one of ``controllers`` and
+        ``pressure``).
+    timing : {'sampled', 'continuous'}, optional
+        As in :func:`simulate`. Default ``'sampled'``.
+    control_period, record_period : float or None, optional [s]
+        Controller and recording periods (whole multiples of ``dt``; default every step).
+    valve_time_constant : float [s]
+        First-order valve lag; 0 (default) for ideal valves.
+    x0 : array_like, shape (4,), optional [1/m, 1/m, 1/(m s), 1/(m s)]
+        Initial ``(q1, q2, qd1, qd2)`` of every run (default: straight, at rest).
+    period : float or None, optional [s]
+        Cycle for the metrics, > 0 (default: the loop's or trapezoid's period).
+    on_error : {'raise', 'nan'}, optional
+        ``'raise'`` (default): a failed run raises ``SimulationError`` naming it. ``'nan'``:
+        failed runs are NaN-filled in the stacked arrays instead.
+    memory_budget : int, optional
+        Bytes all records together may take (see :func:`simulate`).
+    max_saturation : float [s]
+        Runs whose valves stay saturated longer than this fail (see :func:`simulate`;
+        default 1 s).
+    integrator : {'auto', 'rk4', 'ros2'}, optional
+        As in :func:`simulate`. Default ``'auto'``.
+    records : bool, optional
+        False keeps only each run's metrics (no arrays; one record per thread in memory at
+        a time): what Monte Carlo studies need. Default True.
+
+    Returns
+    -------
+    dict
+        Stacked arrays ``(B, T, ...)`` for each recorded quantity (by the names of the
+        :class:`SimulationResult` fields, in their units; absent when no run succeeded or
+        with ``records=False``), ``metrics`` (a list of :class:`Metrics` or ``None``),
+        ``errors`` (a list of messages or ``None``), ``error_kinds`` (each failed run's
+        ``SimulationError.kind``, else ``None``), ``ok`` (a bool array), and ``integrator``
+        and ``dt`` (how the plants were integrated; ``dt`` in s).
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (the message names the argument), or records beyond the memory budget.
+    SimulationError
+        With ``on_error='raise'``, the first failed run (``batch run i: ...``).
     """
     if on_error not in ("raise", "nan"):
         raise ValueError(f"on_error must be 'raise' or 'nan', not {on_error!r}")

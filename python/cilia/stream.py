@@ -6,6 +6,8 @@ appends each chunk to one structured NumPy ``.npy`` file (one field per recorded
 the run ends (or removed if it fails). :func:`load_record` maps the file back without reading it
 into memory (``numpy.load(..., mmap_mode='r')``), so an hour at 1 kHz (3.6 million samples,
 about 0.8 GB on disk) needs no more memory than a chunk.
+
+The simulator hands over ``CHUNK_SAMPLES`` (16384) samples per chunk: a few MB.
 """
 
 from __future__ import annotations
@@ -35,6 +37,30 @@ class RecordStream:
     Besides the samples it keeps what metrics over the whole run need and a bounded record
     cannot recompute cheaply: per-valve saturation counts and the last sample whose tip error
     exceeded ``tolerance`` (for the convergence time).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.npy`` file the record ends up in. It is written under a temporary name next
+        to it (opened at once) and appears only when :meth:`close` is told the run succeeded.
+    tolerance : float [m]
+        Tip error ``|tip_ref − tip|`` at or below which a sample counts as converged
+        (default 0).
+
+    Attributes
+    ----------
+    path : Path
+        The final file.
+    tolerance : float [m]
+        The convergence tolerance.
+    rows : int
+        Samples written so far.
+
+    Notes
+    -----
+    Calling the stream with a chunk, ``stream(chunk)``, appends it: ``chunk`` is a dict of
+    arrays with one row per sample (``time``, ``tip``, ``saturated``, ... and, closed loop,
+    ``tip_ref``); the first chunk fixes the file's fields.
     """
 
     def __init__(self, path: str | Path, tolerance: float = 0.0) -> None:
@@ -73,7 +99,15 @@ class RecordStream:
         self.rows += n
 
     def close(self, ok: bool) -> None:
-        """Writes the header; on success renames the file into place, else removes it."""
+        """Writes the header; on success renames the file into place, else removes it.
+
+        Parameters
+        ----------
+        ok : bool
+            Whether the run succeeded. With True (and at least one chunk written) the header
+            gets the final length and the file is renamed into place; otherwise the
+            temporary file is removed.
+        """
         try:
             if ok and self.dtype is not None:
                 self._file.seek(0)
@@ -87,13 +121,25 @@ class RecordStream:
                     self._context.__exit__(RuntimeError, RuntimeError("run failed"), None)
 
     def saturation_fraction(self) -> tuple[float, float]:
-        """Fraction of the run's samples with each valve saturated."""
+        """Fraction of the run's samples with each valve saturated.
+
+        Returns
+        -------
+        (float, float) [-]
+            Per valve, the saturated samples over all samples written (0 before any).
+        """
         n = max(self.rows, 1)
         return (float(self.saturated[0]) / n, float(self.saturated[1]) / n)
 
     def convergence_index(self) -> int | None:
-        """First sample after which the tip error stays within the tolerance (``None`` if the
-        last one is not)."""
+        """First sample after which the tip error stays within the tolerance.
+
+        Returns
+        -------
+        int or None
+            Index of that sample in the record; ``None`` if the last sample is not within
+            the tolerance, or no chunk with ``tip_ref`` (closed loop) was written.
+        """
         if self.rows == 0 or not (self.last_error <= self.tolerance):
             return None
         return 0 if self.last_bad is None else self.last_bad + 1
@@ -111,7 +157,24 @@ def _header(dtype: np.dtype, rows: int) -> bytes:
 
 
 def load_record(path: str | Path) -> dict[str, Any]:
-    """The arrays of a streamed record, memory-mapped (read-only views into the file)."""
+    """The arrays of a streamed record, memory-mapped (read-only views into the file).
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.npy`` file written by :class:`RecordStream`.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Each recorded quantity by name (``time``, ``q``, ``pressure``, ...), in the units of
+        :class:`cilia.SimulationResult`'s fields.
+
+    Raises
+    ------
+    ValueError
+        The file is not a streamed cilia record (a structured array with a ``time`` field).
+    """
     rec = np.load(Path(path), mmap_mode="r")
     if rec.dtype.names is None or "time" not in rec.dtype.names:
         raise ValueError(f"{str(path)!r} is not a streamed cilia record")
