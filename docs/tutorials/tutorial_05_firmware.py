@@ -1,0 +1,121 @@
+"""
+Embedding the controller in valve-controller firmware
+=====================================================
+
+The per-step work of cilia — reference, pressure law, estimator, adaptation — is a Rust crate
+that builds without the standard library: no allocator, no panics on the per-step path,
+fixed-size ``nalgebra`` types. ``examples/valve_firmware`` is that loop as firmware runs it:
+``#![no_std]``, ``#![no_main]``, its own panic handler, the hardware behind two traits. On a
+desktop a simulated cilium stands in for the hardware, so the example runs and checks itself:
+it exits 0 only if the tip tracked the design loop to within 2% of the loop's size.
+
+This page builds and runs it (``cargo run --release`` in ``examples/valve_firmware``), then
+reads it line by line. The crate's own reference is the `cargo doc output
+<../rust/cilia/index.html>`_.
+"""
+
+# %%
+# Build and run it
+# ----------------
+
+import subprocess
+import time
+from pathlib import Path
+
+root = Path.cwd()
+while not (root / "examples" / "valve_firmware").is_dir() and root != root.parent:
+    root = root.parent
+firmware = root / "examples" / "valve_firmware"
+start = time.perf_counter()
+build = subprocess.run(
+    ["cargo", "build", "--release", "--quiet"],
+    cwd=firmware,
+    capture_output=True,
+    text=True,
+    check=True,
+)
+binary = firmware / "target" / "release" / "valve-firmware"
+run = subprocess.run([str(binary)], capture_output=True, text=True, check=False)
+print(
+    f"built and ran in {time.perf_counter() - start:.1f} s; exit status {run.returncode} "
+    f"(0: tracked within 2% of the loop's size, 1: did not, 2: a controller or plant error)"
+)
+print(f"binary size: {binary.stat().st_size / 1024:.0f} KiB (opt-level 's', panic = 'abort')")
+assert run.returncode == 0
+
+# %%
+# Line by line
+# ------------
+# **No standard library.** The crate attributes say so; everything comes from ``cilia`` built
+# with ``default-features = false`` (see ``examples/valve_firmware/Cargo.toml``) and from
+# ``nalgebra`` with ``libm`` for the maths.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: #![no_std]
+#    :end-before: /// Where the curvatures come from
+#
+# **The hardware is two traits.** ``read`` returns the latest curvatures (1/m) from whatever
+# measures them — a camera pipeline on the host streaming ``q`` over a serial link, strain
+# sensors — and ``command`` writes the two valve set-points (Pa). On a board these wrap the
+# link and the DAC; they are the only code a rig writes.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: /// Where the curvatures come from
+#    :end-before: /// The firmware: controller settings
+#
+# **The firmware's state.** The controller's settings (``TrackingController``: law, reference,
+# adaptation; plain data, ``Copy``), its memory (``TrackingState``: the reference's state, the
+# integrators, the learnt multipliers), the control period, and a rate filter: sensors give
+# ``q``, not ``q'``.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: /// The firmware: controller settings
+#    :end-before:     /// One control period
+#
+# **One control period.** Measure, estimate the rate (a first-order filter on the finite
+# difference), update the controller, command the valves. ``update`` returns a ``Result``: on
+# an error (a reference that cannot be integrated, a non-finite measurement) the valves keep
+# their last command, the safe choice for a pneumatic actuator. Nothing here allocates or can
+# panic; ``tests/no_alloc.rs`` counts allocations of the same update and asserts zero.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at:     /// One control period
+#    :end-before: /// A simulated cilium standing in
+#
+# **The stand-in hardware.** A cilium simulated by the crate's own RK4 step, with parameters
+# 10–20% off the controller's model (manufacturing spread). On a board this block does not
+# exist.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: /// A simulated cilium standing in
+#    :end-before: fn run() -> Option<f64>
+#
+# **The controller.** The design loop at 0.5 cycle/s fitted inside the model's reach
+# (``TipLoop::design``), the robust law (inverse dynamics along the reference plus PI in
+# pressure units, gains safe on a continuum cilium) and online adaptation of ``k/a`` and
+# ``d/a``, which removes the few percent of tracking error the 10–20% parameter errors leave.
+# The loop runs at 1 kHz for 8 s (four beats), and the worst tip error over the last beat is
+# compared with the loop's size.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: fn run() -> Option<f64>
+#    :end-before: #[no_mangle]
+#
+# **Entry point and panic handler.** A board's startup code calls ``main``; the panic handler
+# would drive the valves to a safe state and reset (it is never reached on the per-step
+# path). The last lines are desktop glue so that the ``no_std`` binary links under Linux.
+#
+# .. literalinclude:: ../../examples/valve_firmware/src/main.rs
+#    :language: rust
+#    :start-at: #[no_mangle]
+#
+# **What one update costs.** ``cargo bench`` measures the controller update on the host: 314 ns
+# for the default robust law on a 2-vCPU AMD EPYC VM (``benches/README.md``), well inside a
+# 1-ms period; a microcontroller without an FPU will need more, and the crate's per-step path
+# is the same code.
