@@ -315,6 +315,14 @@ class Trapezoid:
         return dataclasses.replace(self, delay=float(delay))
 
 
+def _derivative(designed: dict[str, Any], derivative_time: float) -> tuple[float, float] | None:
+    """The robust law's ``kd = kp·derivative_time`` per segment, from the ``kp`` in use."""
+    kp = designed.get("kp")
+    if kp is None or not derivative_time > 0.0:
+        return None  # none asked for, or invalid: the core names derivative_time
+    return (kp[0] * derivative_time, kp[1] * derivative_time)
+
+
 class Controller:
     """The two-stage tracking controller (eq. 4 + eq. 5, corrected), with its memory.
 
@@ -354,9 +362,8 @@ class Controller:
         Robust law only: ``ki = kp·integral_rate``, unless ``ki`` is given; without either,
         each segment's designed integral rate.
     derivative_time : float [s]
-        Robust law: ``kd`` when ``kd`` is not given, as ``1.5·(k/a)·derivative_time`` per
-        segment (the core's default loop gain of 1.5 times the model's static gain, not the
-        ``kp`` in use). Default 0 (no derivative action).
+        Robust law: ``kd`` when ``kd`` is not given, as ``kp·derivative_time`` per segment with
+        the ``kp`` in use (designed or given). Default 0 (no derivative action).
     kappa : float [1/s]
         Reference convergence rate, > 0; the paper uses 10 (the default).
     singular_threshold : float [-]
@@ -578,7 +585,7 @@ class Controller:
             law,
             kp=designed.get("kp", kp),
             ki=designed.get("ki", ki),
-            kd=kd,
+            kd=kd if kd is not None or not robust else _derivative(designed, derivative_time),
             derivative_time=derivative_time,
             kappa=kappa,
             singular_threshold=singular_threshold,

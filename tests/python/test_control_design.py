@@ -70,6 +70,20 @@ def test_unsafe_gains_warn_with_the_reason_and_the_safe_value(params):
         cilia.Controller(params, loop, "robust", loop_gain=1.0, sensing=cilia.Sensing(latency=0.5))
 
 
+def test_derivative_time_scales_the_kp_in_use(params):
+    # kd = kp·derivative_time with the designed (or given) kp, not the core's own default.
+    loop = cilia.TipLoop.design(params, 0.5)
+    designed = cilia.Controller(params, loop, "robust", derivative_time=0.01).gains
+    assert designed["kd"] == pytest.approx([0.01 * k for k in designed["kp"]], rel=1e-12)
+    given = cilia.Controller(params, loop, "robust", kp=(200.0, 300.0), derivative_time=0.02)
+    assert given.gains["kd"] == pytest.approx([4.0, 6.0], rel=1e-12)
+    explicit = cilia.Controller(params, loop, "robust", kd=1.5, derivative_time=0.02)
+    assert explicit.gains["kd"] == pytest.approx([1.5, 1.5])
+    assert cilia.Controller(params, loop, "robust").gains["kd"] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="derivative_time"):
+        cilia.Controller(params, loop, "robust", derivative_time=-1.0)
+
+
 def test_designed_loops_stay_inside_the_reach_at_their_frequency(params):
     for f in (0.1, 0.5, 1.0):
         loop = cilia.TipLoop.design(params, f, margin=0.1)
