@@ -70,7 +70,10 @@ def public_objects() -> dict[str, object]:
                         continue
                     if inspect.isclass(member):
                         continue
-                    wrapped = isinstance(member, (property, classmethod, staticmethod))
+                    # A pyo3 class's properties are getset descriptors.
+                    wrapped = isinstance(member, (property, classmethod, staticmethod)) or (
+                        inspect.isgetsetdescriptor(member)
+                    )
                     if callable(member) or wrapped:
                         found[id(member)] = (f"{module_name}.{name}.{attr}", member)
     return dict(found.values())
@@ -84,6 +87,7 @@ def test_the_public_api_is_what_the_reference_documents():
     assert len(PUBLIC) > 250
     assert "cilia.simulate" in PUBLIC
     assert "cilia.vision.Tracker.update" in PUBLIC
+    assert "cilia.TipLoop.area" in PUBLIC  # a property defined in Rust
 
 
 def numpydoc_errors(name: str) -> list[str]:
