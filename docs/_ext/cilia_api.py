@@ -86,7 +86,7 @@ def page(module_name: str, names: list[str]) -> str:
     return "\n".join(lines)
 
 
-def write_pages(app) -> None:
+def write_pages(app, config=None) -> None:
     out = Path(app.srcdir) / "api"
     out.mkdir(exist_ok=True)
     pages = documented_names()
@@ -111,6 +111,7 @@ def write_pages(app) -> None:
 
 
 def setup(app):
-    # Before autosummary (priority 500) reads the pages to generate their stubs.
-    app.connect("builder-inited", write_pages, priority=100)
+    # At config-inited: Sphinx lists the source files before builder-inited, so pages written
+    # later would be missing from a fresh clone's build (and autosummary would find no stubs).
+    app.connect("config-inited", write_pages)
     return {"parallel_read_safe": True, "parallel_write_safe": True}
