@@ -46,7 +46,7 @@ suppress_warnings: list[str] = []
 # API reference: one page per public name (api/*.rst list them), members on the class's page.
 autosummary_generate = True
 autosummary_imported_members = True
-autodoc_default_options = {"members": False}
+autodoc_member_order = "bysource"
 autodoc_typehints = "none"  # the numpydoc sections carry types with units
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False

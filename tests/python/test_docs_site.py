@@ -107,6 +107,13 @@ def test_every_public_name_has_its_page():
         if not (SITE / "api" / "generated" / f"{module}.{name}.html").is_file()
     ]
     assert not missing, missing
+    # A class's page documents its methods and properties.
+    tracker = (SITE / "api" / "generated" / "cilia.vision.Tracker.html").read_text("utf-8")
+    for member in ("update", "stream", "reset", "stats"):
+        assert f'id="cilia.vision.Tracker.{member}"' in tracker
+    assert 'id="cilia.TipLoop.area"' in (
+        SITE / "api" / "generated" / "cilia.TipLoop.html"
+    ).read_text("utf-8")
     # Units are on the page, as the docstrings give them.
     simulate = (SITE / "api" / "generated" / "cilia.simulate.html").read_text("utf-8")
     assert "[s]" in simulate
