@@ -22,6 +22,11 @@ import subprocess
 import time
 from pathlib import Path
 
+import matplotlib.pyplot as plt
+import numpy as np
+
+import cilia
+
 root = Path.cwd()
 while not (root / "examples" / "valve_firmware").is_dir() and root != root.parent:
     root = root.parent
@@ -42,6 +47,51 @@ print(
 )
 print(f"binary size: {binary.stat().st_size / 1024:.0f} KiB (opt-level 's', panic = 'abort')")
 assert run.returncode == 0
+
+# %%
+# The same loop, from Python
+# --------------------------
+# The firmware prints nothing (it has no ``std``); its verdict is its exit status. To see what
+# it does, run the same core from Python: the same model, the same bench cilium (stiffness
+# ×1.15 / ×0.9, area factors ×0.9 / ×1.1, the base's ``d0`` ×1.2), the same loop, law,
+# adaptation, start and 1-kHz period. (The binding takes the rates from the simulator; the
+# firmware filters finite differences of the measured curvatures, so the two differ a little.)
+
+model = cilia.CiliumParams.default()
+damping = [list(row) for row in model.damping]
+damping[0][0] *= 1.2
+bench = model.scaled(stiffness=(1.15, 0.9), area=(0.9, 1.1)).replace(
+    damping=tuple(tuple(row) for row in damping)
+)
+loop = cilia.TipLoop.design(model.length, 0.5)
+controller = cilia.Controller(model, loop, law="robust", adapt=True, check_reach=False)
+q0 = [1.35 / model.length[0], 0.8 / model.length[1]]
+run = cilia.simulate(
+    bench, duration=8.0, controller=controller, control_period=1e-3, x0=[*q0, 0.0, 0.0], dt=5e-5
+)
+size = 2 * np.sqrt(abs(loop.area) / np.pi)
+error = np.linalg.norm(run.tip - run.tip_ref, axis=1) / size
+late = run.time >= 6.0
+print(
+    f"worst tip error over the last beat: {100 * error[late].max():.2f}% of the loop's size "
+    "(the firmware's test: < 2%)"
+)
+
+fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
+desired = np.vstack([loop.points(400), loop.points(400)[:1]])
+ax.plot(*(1e3 * desired.T), "k--", lw=1, label="desired loop")
+ax.plot(*(1e3 * run.tip.T), lw=1.2, label="tip, 8 s from the firmware's start")
+ax.set_aspect("equal")
+ax.set_xlabel("tip x [mm]")
+ax.set_ylabel("tip y [mm]")
+ax.legend(fontsize=7)
+bx.semilogy(run.time, 100 * error, lw=1)
+bx.axhline(2.0, color="k", ls=":", lw=1)
+bx.axvspan(6.0, 8.0, color="0.9")
+bx.set_xlabel("time [s]")
+bx.set_ylabel("tip error [% of the loop's size]")
+bx.set_title("adaptation learns the bench cilium's k/a, d/a", fontsize=9)
+fig.tight_layout()
 
 # %%
 # Line by line

@@ -127,8 +127,7 @@ def test_every_tutorial_ran_and_kept_its_output():
         assert "Total running time of the script" in text, script.name
         assert "sphx-glr-script-out" in text, f"{script.name}: no printed output"
         images = [i for i in parse(page).images if "sphx_glr_" in i]
-        if script.stem != "tutorial_05_firmware":
-            assert images, f"{script.name}: no figure"
+        assert images, f"{script.name}: no figure"
         for image in images:
             assert (page.parent / image).stat().st_size > 5_000, image
 
