@@ -69,6 +69,7 @@ pub mod schedule;
 pub mod simulate;
 pub mod tip_learning;
 pub mod trajectory;
+pub mod vision_kernels;
 
 #[cfg(feature = "python")]
 mod python;

@@ -69,6 +69,38 @@ def trapezoid_phase(trapezoid: dict[str, Any], t: F64) -> F64: ...
 def trapezoid_switch_offsets(trapezoid: dict[str, Any]) -> tuple[float, float, float, float]: ...
 def trapezoid_switch_times(trapezoid: dict[str, Any], start: float, stop: float) -> F64: ...
 
+# The per-frame kernels of cilia.vision (rust/vision_kernels.rs; their docstrings are in
+# rust/python/vision.rs).
+# Arrays are C-contiguous; points are (N, 2) float64 (px, or m in the model frame for the fits).
+F32 = NDArray[np.float32]
+
+def vision_outline_normals(
+    raw: F64, smooth: F64 | None, tangent_weights: F64, offsets: F32
+) -> tuple[F64, F64, F32, F32]: ...
+def vision_edge_crossings(
+    samples: F32,
+    offsets: F32,
+    outline: F64,
+    normal: F64,
+    level: float,
+    local_weights: F64 | None,
+    min_contrast: float,
+) -> tuple[F64, float]: ...
+def vision_pair_edges(
+    edge: F64, edge_length: F64, other: F64, other_length: F64
+) -> tuple[F64, F64, F64]: ...
+def vision_fit_two_arcs(
+    first: F64, second: F64, length1: float, joint: bool, iterations: int = 2
+) -> tuple[tuple[float, float], tuple[float, float]]: ...
+def vision_refine_two_arcs(
+    first: F64,
+    second: F64,
+    q: tuple[float, float],
+    length1: float,
+    iterations: int = 2,
+) -> tuple[tuple[float, float], tuple[float, float]]: ...
+def vision_otsu_of_values(values: F64) -> float: ...
+
 class Model:
     def __init__(self, params: ParamsDict) -> None: ...
     def params_dict(self) -> ParamsDict: ...

@@ -10,11 +10,12 @@ mod fast_path;
 mod model;
 mod paths;
 mod simulation;
+mod vision;
 
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
-    _cilia,
+    cilia._cilia,
     SimulationError,
     pyo3::exceptions::PyRuntimeError,
     concat!(
@@ -74,6 +75,12 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulation::trapezoid_phase, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_switch_offsets, m)?)?;
     m.add_function(wrap_pyfunction!(simulation::trapezoid_switch_times, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_outline_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_edge_crossings, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_pair_edges, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_fit_two_arcs, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_refine_two_arcs, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_otsu_of_values, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     // Load NumPy's C API now: loaded lazily, a Ctrl-C pending at the first array a call makes

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
+
+from cilia import _cilia
 
 
 def longest_run(
@@ -27,6 +28,25 @@ def longest_run(
     return rolled[starts[longest] : stops[longest]]
 
 
+def longest_run_indices(keep: NDArray[np.bool_]) -> NDArray[np.intp] | None:
+    """The indices of :func:`longest_run` of the points ``keep`` marks, in outline order (the
+    same run, without copying the points)."""
+    n = keep.size
+    if keep.all():
+        return np.arange(n)
+    removed = np.flatnonzero(~keep)
+    if removed.size == n:
+        return None
+    # Runs between consecutive removed points, circularly: from removed[i] + 1 to removed[i+1].
+    ends = np.append(removed[1:], removed[0] + n)
+    lengths = ends - removed - 1
+    # The first longest in the rotated order (starting after the first removed point), as
+    # longest_run picks it.
+    longest = int(np.argmax(lengths))
+    start = int(removed[longest]) + 1
+    return np.arange(start, start + int(lengths[longest])) % n
+
+
 def cumulative_length(points: NDArray[np.float64]) -> NDArray[np.float64]:
     steps = np.hypot(*np.diff(points, axis=0).T)
     return np.concatenate([[0.0], np.cumsum(steps)])
@@ -41,24 +61,16 @@ def pair_edges(
     """Pair every point of ``edge`` with its nearest point on the polyline ``other``.
 
     Returns midpoints, centerline arclengths ``(s_edge + s_other) / 2`` and pair distances.
+
+    The nearest vertex of ``other`` (an exact search, as a k-d tree answers it), then the
+    nearest point on the polyline segment before or after it, its arclength interpolated along
+    that segment; computed in the extension (``cilia._cilia.vision_pair_edges``,
+    ``rust/vision_kernels.rs``; ``tests/python/test_vision_kernels.py`` keeps the NumPy and
+    ``cKDTree`` version as the reference).
     """
-    # An unbalanced tree builds faster and answers as fast for a few hundred ordered points.
-    _, nearest = cKDTree(other, balanced_tree=False).query(edge)
-    last = other.shape[0] - 1
-    # The nearest point lies on one of the two polyline segments at the nearest vertex.
-    start = other[np.stack([np.maximum(nearest - 1, 0), nearest], axis=1)]
-    stop_index = np.stack([nearest, np.minimum(nearest + 1, last)], axis=1)
-    stop = other[stop_index]
-    step = stop - start
-    step2 = np.einsum("nkd,nkd->nk", step, step)
-    offset = edge[:, None, :] - start
-    t = np.clip(np.einsum("nkd,nkd->nk", offset, step) / np.where(step2 > 0, step2, 1.0), 0, 1)
-    gap = offset - t[..., None] * step
-    distance2 = np.einsum("nkd,nkd->nk", gap, gap)
-    k = np.argmin(distance2, axis=1)
-    rows = np.arange(edge.shape[0])
-    point = start[rows, k] + t[rows, k, None] * step[rows, k]
-    start_length = other_length[np.where(k == 0, np.maximum(nearest - 1, 0), nearest)]
-    stop_length = other_length[stop_index[rows, k]]
-    length = start_length + t[rows, k] * (stop_length - start_length)
-    return 0.5 * (edge + point), 0.5 * (edge_length + length), np.sqrt(distance2[rows, k])
+    return _cilia.vision_pair_edges(
+        np.ascontiguousarray(edge, dtype=np.float64),
+        np.ascontiguousarray(edge_length, dtype=np.float64),
+        np.ascontiguousarray(other, dtype=np.float64),
+        np.ascontiguousarray(other_length, dtype=np.float64),
+    )

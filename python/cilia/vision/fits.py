@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cilia import pcc
+from cilia import _cilia, pcc
 from cilia.vision.settings import ExtractionSettings
 
 
@@ -139,33 +139,19 @@ def _fit_joint(
     then tilts segment 2's frame and comes back amplified in ``q2`` (about ``-1.5 dq1`` for the
     default lengths). Fitting both together lets segment 2's points, which are the most
     sensitive to ``q1``, share in its estimate. Residuals are those of
-    :func:`fit_arc_with_pose`; ``d r2 / d q1`` is a central difference.
+    :func:`fit_arc_with_pose`; ``d r2 / d q1`` is a central difference (step
+    ``1e-4 / length1``); a singular step ends the refinement. Computed in the extension
+    (``cilia._cilia.vision_refine_two_arcs``, ``rust/vision_kernels.rs``;
+    ``tests/python/test_vision_kernels.py`` keeps the NumPy version as the reference).
     """
-
-    def second_residual(q1: float, q2: float) -> NDArray[np.float64]:
-        end, angle = _arc_end(np.zeros(2), 0.0, q1, length1)
-        d = second - end
-        sin_a, cos_a = math.sin(angle), math.cos(angle)
-        u = d[:, 0] * sin_a + d[:, 1] * cos_a
-        w = d[:, 0] * cos_a - d[:, 1] * sin_a
-        return q2 * 0.5 * (u * u + w * w) - w, 0.5 * (u * u + w * w)
-
-    g1 = 0.5 * (first[:, 0] ** 2 + first[:, 1] ** 2)
-    q = q.astype(float).copy()
-    for _ in range(iterations):
-        r1 = q[0] * g1 - first[:, 0]
-        r2, g2 = second_residual(q[0], q[1])
-        h = 1e-4 / length1
-        dr2 = (second_residual(q[0] + h, q[1])[0] - second_residual(q[0] - h, q[1])[0]) / (2 * h)
-        jtj = np.array([[g1 @ g1 + dr2 @ dr2, dr2 @ g2], [dr2 @ g2, g2 @ g2]])
-        jtr = np.array([g1 @ r1 + dr2 @ r2, g2 @ r2])
-        try:
-            q -= np.linalg.solve(jtj, jtr)
-        except np.linalg.LinAlgError:
-            break
-    r1 = q[0] * g1 - first[:, 0]
-    r2, _ = second_residual(q[0], q[1])
-    return q, np.array([math.sqrt(r1 @ r1 / r1.size), math.sqrt(r2 @ r2 / r2.size)])
+    q_new, rms = _cilia.vision_refine_two_arcs(
+        np.ascontiguousarray(first, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(second, dtype=np.float64).reshape(-1, 2),
+        (float(q[0]), float(q[1])),
+        float(length1),
+        int(iterations),
+    )
+    return np.array(q_new), np.array(rms)
 
 
 def _arc_end(origin: NDArray[np.float64], angle: float, kappa: float, length: float):
@@ -230,11 +216,12 @@ def fit_segments(
     if min(counts) < settings.min_points:
         return q, rms, counts
     if settings.method == "pose":
-        q[0], rms[0] = fit_arc_with_pose(xy[first], (0.0, 0.0), 0.0)
-        end, angle = _arc_end(np.zeros(2), 0.0, q[0], length1)
-        q[1], rms[1] = fit_arc_with_pose(xy[second], end, angle)
-        if settings.joint and np.all(np.isfinite(q)):
-            q, rms = _fit_joint(xy[first], xy[second], q, length1)
+        # fit_arc_with_pose from the base, then from segment 1's fitted end pose (_arc_end),
+        # then (joint) _fit_joint: in one call to the extension (rust/vision_kernels.rs).
+        fitted, residuals = _cilia.vision_fit_two_arcs(
+            xy[first], xy[second], float(length1), bool(settings.joint)
+        )
+        q, rms = np.array(fitted), np.array(residuals)
     else:
         q[0], rms[0] = fit_circle_hyper(xy[first])
         q[1], rms[1] = fit_circle_hyper(xy[second])

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cilia.vision.calibration import Calibration
-from cilia.vision.centerline import cumulative_length, longest_run, pair_edges
+from cilia.vision.centerline import cumulative_length, longest_run_indices, pair_edges
 from cilia.vision.fits import fit_segments
 from cilia.vision.flags import FATAL, FrameFlag
 from cilia.vision.region import analysis_region, otsu_level, threshold_surface
@@ -214,10 +214,9 @@ def measure_frame(
     tilt = math.radians(calibration.face_tilt)
     above_face = model[:, 1] * math.cos(tilt) - model[:, 0] * math.sin(tilt)
     behind = (above_face < margin) & (np.abs(model[:, 0]) <= holder + margin)
-    chain_index = longest_run(np.arange(outline.shape[0], dtype=float)[:, None], ~behind)
-    if chain_index is None:
+    index = longest_run_indices(~behind)
+    if index is None:
         return failed_measurement(FrameFlag.OFF_BASE, level)
-    index = chain_index[:, 0].astype(int)
     chain = outline[index]
     if chain.shape[0] < 16:
         return failed_measurement(FrameFlag.OFF_BASE, level)

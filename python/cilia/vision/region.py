@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from cilia import _cilia
 from cilia.vision.backlight import fit_backlight, quadratic_terms
 from cilia.vision.calibration import Calibration
 
@@ -116,10 +117,22 @@ def analysis_region(
 
     The reach region is cached per calibration and frame size (a video's frames share it); a
     ROI cuts a window out of it, cheaply, so that a tracker moving its window every frame pays
-    no more than the slicing. ``None`` when the region misses the frame (or the ROI).
+    no more than the slicing, and the windows of the last 32 ROIs are cached as well (a
+    tracker's window is kept while the cilium stays in it). ``None`` when the region misses the
+    frame (or the ROI).
     """
     if calibration.roi is None:
         return _reach_region(calibration, shape, band)
+    return _roi_region(calibration, tuple(shape), band)
+
+
+@lru_cache(maxsize=32)
+def _roi_region(
+    calibration: Calibration, shape: tuple[int, int], band: float
+) -> AnalysisRegion | None:
+    """The region of a calibration with a ROI: cached too, since a tracker's window comes back
+    frame after frame (it is kept while the cilium stays inside it) and cutting it costs as
+    much as a tenth of a windowed frame."""
     full = _reach_region(dataclasses.replace(calibration, roi=None), shape, band)
     return None if full is None else _window(full, calibration.roi, shape)
 
@@ -296,7 +309,22 @@ def threshold_surface(
         (width, height),
         interpolation=cv2.INTER_LINEAR,
     )
-    return image, float(np.median(coarse))
+    return image, _median(coarse)
+
+
+def _median(values: NDArray[np.float64]) -> float:
+    """``np.median`` of finite values (the same number: the middle one, or the two middle ones'
+    sum halved) from one partition, without ``np.median``'s overhead (a tenth of the surface's
+    cost)."""
+    flat = values.ravel()
+    n = flat.size
+    if n == 0 or not np.isfinite(flat).all():
+        return float(np.median(flat))
+    k = n // 2
+    if n % 2:
+        return float(np.partition(flat, k)[k])
+    part = np.partition(flat, [k - 1, k])
+    return float((part[k - 1] + part[k]) / 2.0)
 
 
 def _otsu_of_values(values: NDArray[np.float64]) -> float:
@@ -306,20 +334,12 @@ def _otsu_of_values(values: NDArray[np.float64]) -> float:
     iteration): with few dark samples Otsu's objective is flat over the whole gap between the
     classes and its first maximum sits just above the dark class, where a sparse sample's
     threshold would cut into the cilium's blurred edge.
+
+    Computed in the extension (``cilia._cilia.vision_otsu_of_values``, ``rust/
+    vision_kernels.rs``): the same histogram, cumulative sums and steps, bit for bit
+    (``tests/python/test_vision_kernels.py`` keeps the NumPy version as the reference).
     """
-    bins = np.clip(values, 0, 255).astype(np.int64)
-    histogram = np.bincount(bins, minlength=256).astype(np.float64)
-    level = _otsu_of_histogram(histogram) or 0.0
-    # The class means from cumulative sums of the histogram (each bin holds its values' sum).
-    count = np.cumsum(histogram)
-    mass = np.cumsum(np.bincount(bins, weights=values, minlength=256))
-    for _ in range(4):
-        k = min(max(math.floor(level), 0), 255)
-        below, above = count[k], count[-1] - count[k]
-        if below <= 0 or above <= 0:
-            break
-        level = 0.5 * (mass[k] / below + (mass[-1] - mass[k]) / above)
-    return float(level)
+    return _cilia.vision_otsu_of_values(np.ascontiguousarray(values, dtype=np.float64))
 
 
 def otsu_level(gray: NDArray[np.uint8], mask: NDArray[np.uint8]) -> float | None:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter1d
 
+from cilia import _cilia
 from cilia.vision.settings import ExtractionSettings
 
 
@@ -59,6 +60,19 @@ def smoothed_crop(
     return crop, low.astype(float)
 
 
+@lru_cache(maxsize=16)
+def gaussian_weights(sigma: float) -> NDArray[np.float64]:
+    """SciPy's ``gaussian_filter1d`` kernel of ``sigma`` (px; truncated at 4 sigma), built as
+    SciPy builds it, so that filtering with it gives SciPy's numbers bit for bit."""
+    sigma = float(sigma)
+    radius = int(4.0 * sigma + 0.5)
+    x = np.arange(-radius, radius + 1)
+    phi = np.exp(-0.5 / (sigma * sigma) * x**2)
+    weights = phi / phi.sum()
+    weights.setflags(write=False)
+    return weights
+
+
 # Offsets (px) along the outward normal where the grey image is sampled to place an edge point
 # at sub-pixel precision.
 _EDGE_OFFSETS = np.arange(-3.0, 3.01, 0.5, dtype=np.float32)
@@ -89,46 +103,36 @@ def refine_outline(
 
     Returns the refined outline and the edge contrast: the upper quartile over the outline of
     the grey level 3 px outside minus 3 px inside.
+
+    The arithmetic runs in the extension (``cilia._cilia.vision_outline_normals`` and
+    ``vision_edge_crossings``, ``rust/vision_kernels.rs``) around OpenCV's sampling: SciPy's
+    wrapped Gaussian filters with SciPy's weights, summed in SciPy's order, and NumPy's float32
+    steps in float32, so the result is the NumPy computation's (``tests/python/
+    test_vision_kernels.py`` keeps it as the reference).
     """
     smooth = max(settings.contour_smoothing, 0.0)
-    outline = gaussian_filter1d(raw, smooth, axis=0, mode="wrap") if smooth > 0 else raw.copy()
+    raw = np.ascontiguousarray(raw, dtype=np.float64)
     # Normals from a more strongly smoothed outline: their noise times the offset is position
     # noise.
-    tangent = np.gradient(gaussian_filter1d(raw, max(3.0, smooth), axis=0, mode="wrap"), axis=0)
-    tangent /= np.maximum(np.hypot(tangent[:, 0], tangent[:, 1]), 1e-12)[:, None]
-    # OpenCV's shoelace area is positive for a counter-clockwise traversal in (u, v) treated as
-    # (x, y); the outward normal is then the tangent turned clockwise.
-    area = 0.5 * float(
-        np.sum(raw[:, 0] * np.roll(raw[:, 1], -1) - np.roll(raw[:, 0], -1) * raw[:, 1])
+    outline, normal, map_u, map_v = _cilia.vision_outline_normals(
+        raw,
+        gaussian_weights(smooth) if smooth > 0 else None,
+        gaussian_weights(max(3.0, smooth)),
+        _EDGE_OFFSETS,
     )
-    normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1) * (1.0 if area > 0 else -1.0)
-    map_u = (outline[:, 0:1] + normal[:, 0:1] * _EDGE_OFFSETS).astype(np.float32)
-    map_v = (outline[:, 1:2] + normal[:, 1:2] * _EDGE_OFFSETS).astype(np.float32)
     samples = cv2.remap(
         gray, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
     ).astype(np.float32)
-    # Dark inside, bright outside: the crossing nearest the pixel outline wins.
-    threshold: NDArray[np.float32] | np.float32 = np.float32(level + 0.5)
-    if local:
-        inside = samples[:, :2].mean(axis=1)
-        outside = samples[:, -2:].mean(axis=1)
-        half = gaussian_filter1d(0.5 * (inside + outside), 3.0, mode="wrap")
-        contrast_here = gaussian_filter1d(outside - inside, 3.0, mode="wrap")
-        threshold = np.where(contrast_here >= settings.min_contrast, half, threshold)
-        threshold = threshold.astype(np.float32)[:, None]
-    crossing = (samples[:, :-1] <= threshold) & (samples[:, 1:] > threshold)
-    centre = (len(_EDGE_OFFSETS) - 2) / 2.0
-    rank = np.where(crossing, np.abs(np.arange(len(_EDGE_OFFSETS) - 1) - centre), np.inf)
-    k = np.argmin(rank, axis=1)
-    found = np.isfinite(rank[np.arange(k.size), k])
-    before = samples[np.arange(k.size), k]
-    after = samples[np.arange(k.size), k + 1]
-    level_here = threshold[:, 0] if np.ndim(threshold) == 2 else threshold
-    fraction = (level_here - before) / np.maximum(after - before, 1e-6)
-    shift = _EDGE_OFFSETS[k] + fraction * (_EDGE_OFFSETS[1] - _EDGE_OFFSETS[0])
-    shift = np.where(found, shift, 0.0)
-    # The contrast of the sharpest half of the outline: where the cilium moves during the
-    # exposure its edges are smeared over more than the +-3 px sampled, and the still base
-    # still tells a real edge from a uniform frame.
-    contrast = float(np.percentile(samples[:, -1] - samples[:, 0], 75))
-    return outline + normal * shift[:, None], contrast
+    # Dark inside, bright outside: the crossing nearest the pixel outline wins; the contrast of
+    # the sharpest half of the outline (where the cilium moves during the exposure its edges
+    # are smeared over more than the +-3 px sampled, and the still base still tells a real edge
+    # from a uniform frame).
+    return _cilia.vision_edge_crossings(
+        samples,
+        _EDGE_OFFSETS,
+        outline,
+        normal,
+        float(level),
+        gaussian_weights(3.0) if local else None,
+        float(settings.min_contrast),
+    )
