@@ -20,7 +20,9 @@
 //! * [`pair_edges`]: each point of one edge paired with its nearest point on the other edge's
 //!   polyline (an exact nearest-vertex search, as SciPy's `cKDTree` answers it).
 //! * [`otsu_of_values`], [`otsu_of_histogram`]: the two-class threshold of the backlight's
-//!   samples (`cilia.vision.region`).
+//!   samples (`cilia.vision.region`); [`fit_backlight`], [`backlight_threshold`]: the
+//!   quadratic backlight fitted to them and the threshold surface's ratio (to rounding: the
+//!   sums and the solve are not BLAS's and LAPACK's).
 //! * [`fit_two_arcs`]: the sequential pose fit of both segments and its Gauss–Newton joint
 //!   refinement (`cilia.vision.fits`).
 
@@ -471,6 +473,139 @@ pub fn otsu_of_values(values: &[f64]) -> f64 {
     level
 }
 
+/// Terms of the quadratic backlight surface: `1, x, y, x^2, x y, y^2`.
+pub const BACKLIGHT_TERMS: usize = 6;
+
+/// The quadratic backlight through the `bright` samples (`cilia.vision.backlight.fit_backlight`):
+/// least squares by the normal equations on the bright rows, refitted `iterations - 1` more
+/// times on the samples within `[0.8, upper]` times the fit. `values` [grey level] holds `m`
+/// samples, `design` their `m` rows of [`BACKLIGHT_TERMS`] terms (row-major), `bright` the
+/// first selection (updated in place). Writes the coefficients and returns `true`; `false`
+/// (and `coefficients` untouched) when fewer than 12 samples are bright or the first normal
+/// matrix is singular. A later singular fit or too small a selection keeps the last fit.
+///
+/// The sums run in sample order, the solve is Gaussian elimination with partial pivoting:
+/// NumPy's BLAS and LAPACK round differently, so the coefficients agree with NumPy's to
+/// rounding (`tests/python/test_vision_kernels.py`: 1e-12 relative), not bit for bit.
+///
+/// # Panics
+/// If `design.len() != BACKLIGHT_TERMS * values.len()` or `bright.len() != values.len()`.
+pub fn fit_backlight(
+    values: &[f64],
+    design: &[f64],
+    bright: &mut [bool],
+    iterations: usize,
+    upper: f64,
+    coefficients: &mut [f64; BACKLIGHT_TERMS],
+) -> bool {
+    const T: usize = BACKLIGHT_TERMS;
+    let m = values.len();
+    assert!(design.len() == T * m && bright.len() == m);
+    let mut fitted_any = false;
+    for _ in 0..iterations {
+        if bright.iter().filter(|b| **b).count() < 12 {
+            break;
+        }
+        let mut a = [[0.0; T]; T];
+        let mut b = [0.0; T];
+        for i in (0..m).filter(|&i| bright[i]) {
+            let row = &design[T * i..T * (i + 1)];
+            for r in 0..T {
+                for c in 0..T {
+                    a[r][c] += row[r] * row[c];
+                }
+                b[r] += row[r] * values[i];
+            }
+        }
+        let Some(solution) = solve_dense(a, b) else {
+            break;
+        };
+        *coefficients = solution;
+        fitted_any = true;
+        for i in 0..m {
+            let row = &design[T * i..T * (i + 1)];
+            let fitted: f64 = row
+                .iter()
+                .zip(coefficients.iter())
+                .map(|(d, c)| d * c)
+                .sum();
+            bright[i] = values[i] > 0.8 * fitted && values[i] < upper * fitted;
+        }
+    }
+    fitted_any
+}
+
+/// `a x = b` by Gaussian elimination with partial pivoting; `None` on an exactly zero pivot
+/// (LAPACK's `dgesv` reports a singular matrix then).
+fn solve_dense<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<[f64; N]> {
+    for col in 0..N {
+        let pivot = (col..N)
+            .max_by(|&x, &y| a[x][col].abs().total_cmp(&a[y][col].abs()))
+            .unwrap_or(col);
+        if a[pivot][col] == 0.0 || a[pivot][col].is_nan() {
+            return None;
+        }
+        a.swap(col, pivot);
+        b.swap(col, pivot);
+        for row in col + 1..N {
+            let l = a[row][col] / a[col][col];
+            for k in col..N {
+                a[row][k] -= l * a[col][k];
+            }
+            b[row] -= l * b[col];
+        }
+    }
+    let mut x = [0.0; N];
+    for row in (0..N).rev() {
+        let mut sum = b[row];
+        for k in row + 1..N {
+            sum -= a[row][k] * x[k];
+        }
+        x[row] = sum / a[row][row];
+    }
+    Some(x)
+}
+
+/// The numbers of `cilia.vision.region.threshold_surface`: the backlight fitted on the samples
+/// brighter than their two-class threshold ([`otsu_of_values`], two rounds of
+/// [`fit_backlight`]), then the dark-to-bright ratio: the two-class threshold of the samples
+/// over the surface (times 128, clipped to `[0, 255]`) over 128. `None` when the fit fails or
+/// the surface is not positive at every sample. `bright` and `ratio` are scratch (`m` each).
+///
+/// # Panics
+/// On buffer sizes other than those of [`fit_backlight`] and `ratio.len() != values.len()`.
+pub fn backlight_threshold(
+    values: &[f64],
+    design: &[f64],
+    bright: &mut [bool],
+    ratio: &mut [f64],
+) -> Option<([f64; BACKLIGHT_TERMS], f64)> {
+    const T: usize = BACKLIGHT_TERMS;
+    let m = values.len();
+    assert!(ratio.len() == m);
+    let level = otsu_of_values(values);
+    for (flag, v) in bright.iter_mut().zip(values) {
+        *flag = *v > level;
+    }
+    let mut coefficients = [0.0; T];
+    if !fit_backlight(values, design, bright, 2, f64::INFINITY, &mut coefficients) {
+        return None;
+    }
+    for i in 0..m {
+        let row = &design[T * i..T * (i + 1)];
+        let surface: f64 = row
+            .iter()
+            .zip(coefficients.iter())
+            .map(|(d, c)| d * c)
+            .sum();
+        if surface.is_nan() || surface <= 0.0 {
+            return None;
+        }
+        ratio[i] = (values[i] / surface * 128.0).clamp(0.0, 255.0);
+    }
+    Some((coefficients, otsu_of_values(ratio) / 128.0))
+}
+
 /// Below this `|t|` the arc kernels use their Taylor series (`cilia.pcc`'s switch).
 const SERIES_SWITCH: f64 = 0.1;
 
@@ -796,6 +931,44 @@ mod tests {
         assert_eq!(otsu_of_values(&values), 120.0);
         assert_eq!(otsu_of_values(&[7.0; 10]), 0.0);
         assert_eq!(otsu_of_histogram(&[0.0; 256]), None);
+    }
+
+    #[test]
+    fn backlight_recovered() {
+        // A quadratic backlight sampled on a grid, a dark blob in it: the fit ignores the blob.
+        let truth = [150.0, 10.0, -5.0, -20.0, 3.0, -15.0];
+        let (mut values, mut design) = (std::vec::Vec::new(), std::vec::Vec::new());
+        for i in 0..20 {
+            for j in 0..20 {
+                let (x, y) = (i as f64 / 9.5 - 1.0, j as f64 / 9.5 - 1.0);
+                let row = [1.0, x, y, x * x, x * y, y * y];
+                let light: f64 = row.iter().zip(truth).map(|(d, c)| d * c).sum();
+                values.push(if (5..9).contains(&i) && (5..12).contains(&j) {
+                    40.0
+                } else {
+                    light
+                });
+                design.extend_from_slice(&row);
+            }
+        }
+        let mut bright = vec![false; values.len()];
+        let mut ratio = vec![0.0; values.len()];
+        let (c, cut) = backlight_threshold(&values, &design, &mut bright, &mut ratio).unwrap();
+        for (a, b) in c.iter().zip(truth) {
+            assert!((a - b).abs() < 1e-9, "{c:?}");
+        }
+        assert!(cut > 40.0 / 150.0 && cut < 1.0);
+        assert_eq!(solve_dense([[0.0; 2]; 2], [1.0; 2]), None);
+        let mut none = vec![false; values.len()];
+        let mut unused = [0.0; 6];
+        assert!(!fit_backlight(
+            &values,
+            &design,
+            &mut none,
+            2,
+            f64::INFINITY,
+            &mut unused
+        ));
     }
 
     #[test]

@@ -401,3 +401,105 @@ pub fn vision_otsu_of_values(values: PyReadonlyArray1<'_, f64>) -> PyResult<f64>
     }
     Ok(vision_kernels::otsu_of_values(values))
 }
+
+/// The quadratic backlight through the bright samples, refitted on those near the fit.
+///
+/// See `vision_kernels::fit_backlight` (`rust/vision_kernels.rs`).
+///
+/// Parameters
+/// ----------
+/// values : ndarray, shape (M,) [grey level]
+///     The samples, C-contiguous.
+/// design : ndarray, shape (M, 6) [-]
+///     Their quadratic terms ``1, x, y, x^2, x y, y^2`` (coordinates scaled to [-1, 1]).
+/// bright : ndarray of bool, shape (M,)
+///     The samples of the first fit.
+/// iterations : int
+///     Fits in all (each later one on the samples within ``[0.8, upper]`` times the last).
+/// upper : float [-]
+///     The upper bound of a refit's samples over the fit (``inf`` for none).
+///
+/// Returns
+/// -------
+/// ndarray, shape (6,) or None [grey level]
+///     The coefficients; ``None`` when fewer than 12 samples are bright or the first fit is
+///     singular.
+///
+/// Raises
+/// ------
+/// ValueError
+///     On arrays of other shapes or not C-contiguous.
+#[pyfunction]
+pub fn vision_fit_backlight<'py>(
+    py: Python<'py>,
+    values: PyReadonlyArray1<'py, f64>,
+    design: PyReadonlyArray2<'py, f64>,
+    bright: PyReadonlyArray1<'py, bool>,
+    iterations: usize,
+    upper: f64,
+) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    let values = data(&values, "values")?;
+    let design_data = backlight_design(&design, values.len())?;
+    let mut mask = data(&bright, "bright")?.to_vec();
+    if mask.len() != values.len() {
+        return Err(value_error("bright must have one entry per value"));
+    }
+    let mut coefficients = [0.0; vision_kernels::BACKLIGHT_TERMS];
+    let fitted = vision_kernels::fit_backlight(
+        values,
+        design_data,
+        &mut mask,
+        iterations,
+        upper,
+        &mut coefficients,
+    );
+    Ok(fitted.then(|| Array1::from_vec(coefficients.to_vec()).into_pyarray(py)))
+}
+
+fn backlight_design<'a>(design: &'a PyReadonlyArray2<'_, f64>, m: usize) -> PyResult<&'a [f64]> {
+    if design.shape() != [m, vision_kernels::BACKLIGHT_TERMS] {
+        return Err(value_error(format!(
+            "design must have shape ({m}, 6), got {:?}",
+            design.shape()
+        )));
+    }
+    data(design, "design")
+}
+
+/// The backlight's coefficients and the dark-to-bright ratio of the threshold surface.
+///
+/// See `vision_kernels::backlight_threshold` (`rust/vision_kernels.rs`).
+///
+/// Parameters
+/// ----------
+/// values : ndarray, shape (M,) [grey level]
+///     The backlight samples, finite, C-contiguous.
+/// design : ndarray, shape (M, 6) [-]
+///     Their quadratic terms.
+///
+/// Returns
+/// -------
+/// tuple of (ndarray, float) or None [grey level, -]
+///     The surface's 6 coefficients and the ratio the threshold is of it; ``None`` when the fit
+///     fails or the surface is not positive at every sample.
+///
+/// Raises
+/// ------
+/// ValueError
+///     On arrays of other shapes, not C-contiguous, or values not finite.
+#[pyfunction]
+pub fn vision_backlight_threshold<'py>(
+    py: Python<'py>,
+    values: PyReadonlyArray1<'py, f64>,
+    design: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Option<(Bound<'py, PyArray1<f64>>, f64)>> {
+    let values = data(&values, "values")?;
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(value_error("values must be finite (no NaN or inf)"));
+    }
+    let design_data = backlight_design(&design, values.len())?;
+    let mut bright = vec![false; values.len()];
+    let mut ratio = vec![0.0; values.len()];
+    let result = vision_kernels::backlight_threshold(values, design_data, &mut bright, &mut ratio);
+    Ok(result.map(|(c, cut)| (Array1::from_vec(c.to_vec()).into_pyarray(py), cut)))
+}

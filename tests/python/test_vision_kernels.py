@@ -3,10 +3,12 @@ SciPy and cKDTree code they replaced, kept here as the reference.
 
 ``refine_outline`` (sub-pixel edges), ``pair_edges`` (edge pairing), the two-arc pose fit with
 its joint refinement (``fit_segments``, ``_fit_joint``) and the backlight samples' two-class
-threshold (``region._otsu_of_values``; with ``region._median`` and
-``centerline.longest_run_indices``, NumPy rewrites) must give the reference's results:
-bit for bit where the reference's arithmetic is elementwise (the edges, the pairing), to
-rounding where NumPy sums with BLAS in another order (the fits: 1e-12 relative). They are
+threshold and the backlight fit (``region._otsu_of_values``, ``backlight.fit_backlight``,
+``region.threshold_surface``; with ``region._median`` and ``centerline.longest_run_indices``,
+NumPy rewrites) must give the reference's results: bit for bit where the reference's arithmetic
+is elementwise (the edges, the pairing, the Otsu level), to rounding where NumPy sums with BLAS
+or solves with LAPACK in another order (the fits and the surface's level: 1e-12 relative; the
+threshold image itself, whole grey levels, identical). They are
 compared on the inputs the real pipeline hands them, frame after frame of rendered videos
 (the shipped scene, a tilted camera with uneven drifting light, the live tracker's windows),
 on awkward synthetic inputs, and end to end: ``measure_frame`` with the reference functions
@@ -167,6 +169,45 @@ def reference_otsu_of_values(values):
     return float(level)
 
 
+def reference_fit_backlight(values, design, bright, iterations, upper=math.inf):
+    coefficients = None
+    for _ in range(iterations):
+        if bright.sum() < 12:
+            break
+        rows = design[bright]
+        try:
+            coefficients = np.linalg.solve(rows.T @ rows, rows.T @ values[bright])
+        except np.linalg.LinAlgError:
+            break
+        fitted = design @ coefficients
+        bright = (values > 0.8 * fitted) & (values < upper * fitted)
+    return coefficients
+
+
+def reference_threshold_surface(gray, region_):
+    values = gray[region_.samples[:, 1], region_.samples[:, 0]].astype(np.float64)
+    if values.size < 12 or values.max() - values.min() < 1.0:
+        return None
+    coefficients = reference_fit_backlight(
+        values, region_.design, values > reference_otsu_of_values(values), 2
+    )
+    if coefficients is None:
+        return None
+    surface = region_.design @ coefficients
+    if not np.all(surface > 0.0):
+        return None
+    ratio = values / surface
+    cut = reference_otsu_of_values(np.clip(ratio * 128.0, 0.0, 255.0)) / 128.0
+    coarse = np.tensordot(coefficients, region_.coarse, axes=1) * cut
+    height, width = gray.shape
+    image = cv2.resize(
+        np.clip(np.rint(coarse), 0.0, 255.0).astype(np.uint8),
+        (width, height),
+        interpolation=cv2.INTER_LINEAR,
+    )
+    return image, float(np.median(coarse))
+
+
 # -- comparisons ---------------------------------------------------------------------------------
 
 RTOL = 1e-12
@@ -186,7 +227,17 @@ class Recorder:
     arguments and checks the two agree (bit for bit, or to RTOL for the fits)."""
 
     def __init__(self) -> None:
-        self.calls = {"refine": 0, "pair": 0, "fit": 0}
+        self.calls = {"refine": 0, "pair": 0, "fit": 0, "surface": 0}
+
+    def surface(self, gray, region_):
+        new = region.threshold_surface(gray, region_)
+        old = reference_threshold_surface(gray, region_)
+        assert (new is None) == (old is None)
+        if new is not None:
+            np.testing.assert_array_equal(new[0], old[0])
+            assert_close(new[1], old[1])
+        self.calls["surface"] += 1
+        return new
 
     def refine(self, raw, gray, level, settings, *, local=False):
         new = segmentation.refine_outline(raw, gray, level, settings, local=local)
@@ -257,10 +308,13 @@ def test_kernels_agree_on_rendered_frames(which, settings, request, monkeypatch)
     monkeypatch.setattr(measurement, "refine_outline", recorder.refine)
     monkeypatch.setattr(measurement, "pair_edges", recorder.pair)
     monkeypatch.setattr(measurement, "fit_segments", recorder.fit)
+    monkeypatch.setattr(measurement, "threshold_surface", recorder.surface)
     measured = [video.measure_frame(image, calibration, settings) for image in images]
     assert sum(m.ok for m in measured) >= 0.5 * len(images)
     assert recorder.calls["refine"] == len(images)
     assert recorder.calls["pair"] == 2 * recorder.calls["fit"] >= len(images)
+    uneven = settings.threshold is None and settings.illumination == "uneven"
+    assert recorder.calls["surface"] == (len(images) if uneven else 0)
 
 
 def test_measure_frame_unchanged_end_to_end(shipped, tilted, monkeypatch):
@@ -272,7 +326,7 @@ def test_measure_frame_unchanged_end_to_end(shipped, tilted, monkeypatch):
     monkeypatch.setattr(measurement, "pair_edges", reference_pair_edges)
     monkeypatch.setattr(measurement, "fit_segments", reference_fit_segments)
     monkeypatch.setattr(region, "_otsu_of_values", reference_otsu_of_values)
-    monkeypatch.setattr(region, "_median", lambda values: float(np.median(values)))
+    monkeypatch.setattr(measurement, "threshold_surface", reference_threshold_surface)
     monkeypatch.setattr(
         measurement,
         "longest_run_indices",
@@ -285,7 +339,7 @@ def test_measure_frame_unchanged_end_to_end(shipped, tilted, monkeypatch):
     )
     old = [video.measure_frame(image, cal, keep_geometry=True) for image, cal in cases]
     for a, b in zip(new, old, strict=True):
-        assert a.threshold == b.threshold
+        assert_close(a.threshold, b.threshold)
     for a, b in zip(new, old, strict=True):
         assert a.flags == b.flags
         assert a.points == b.points
@@ -483,6 +537,8 @@ KERNELS = [
     "vision_fit_two_arcs",
     "vision_refine_two_arcs",
     "vision_otsu_of_values",
+    "vision_fit_backlight",
+    "vision_backlight_threshold",
 ]
 
 
@@ -504,6 +560,36 @@ def test_kernel_docstrings_state_units(name):
     assert documented == list(inspect.signature(function).parameters)
     numeric = re.compile(r"\b(float|ndarray|array_like)\b")
     for parameter in doc["Parameters"]:
-        if numeric.search(parameter.type):
+        if numeric.search(parameter.type) and not re.search(r"\bof (bool|int)\b", parameter.type):
             assert re.search(r"\[[^\[\]]+\]\s*$", parameter.type), (name, parameter.name)
         assert parameter.desc, (name, parameter.name)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fit_backlight_agrees(seed):
+    from cilia.vision import backlight
+
+    rng = np.random.default_rng(seed)
+    box = (0, 0, 300, 200)
+    u, v = rng.uniform(0, 300, 900), rng.uniform(0, 200, 900)
+    design = backlight.quadratic_terms(u, v, box)
+    light = design @ np.array([160.0, 12.0, -7.0, -25.0, 4.0, -18.0])
+    values = light + rng.normal(0, 3, 900)
+    values[rng.random(900) < 0.1] = 40.0  # dark: the cilium
+    values[rng.random(900) < 0.05] *= 1.3  # brighter than the light: a support
+    for iterations, upper in ((2, math.inf), (3, 1.1), (1, math.inf), (0, math.inf)):
+        bright = values > 100.0
+        new = backlight.fit_backlight(values, design, bright, iterations, upper)
+        old = reference_fit_backlight(values, design, bright.copy(), iterations, upper)
+        if old is None:
+            assert new is None
+        else:
+            assert_close(new, old)
+    # Too few bright samples, a singular design: no fit.
+    few = np.zeros(900, dtype=bool)
+    few[:11] = True
+    assert backlight.fit_backlight(values, design, few, 2) is None
+    flat = design.copy()
+    flat[:, 1:] = 0.0
+    assert backlight.fit_backlight(values, flat, values > 100.0, 2) is None
+    assert reference_fit_backlight(values, flat, values > 100.0, 2) is None

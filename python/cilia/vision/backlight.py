@@ -9,6 +9,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from cilia import _cilia
+
 __all__ = ["fit_backlight", "quadratic_terms"]
 
 
@@ -33,17 +35,15 @@ def fit_backlight(
 
     Normal equations of the 6-term fit: a LAPACK least-squares solve on a few thousand rows was
     measured at 10 ms on a busy two-core machine (thread contention); the 6x6 normal matrix of
-    the selected rows costs ~50 us.
+    the selected rows costs ~50 us. Computed in the extension (``cilia._cilia.
+    vision_fit_backlight``, ``rust/vision_kernels.rs``): sums in sample order and a pivoted
+    elimination instead of BLAS and LAPACK, the same coefficients to rounding
+    (``tests/python/test_vision_kernels.py`` keeps the NumPy version as the reference).
     """
-    coefficients = None
-    for _ in range(iterations):
-        if bright.sum() < 12:
-            break
-        rows = design[bright]
-        try:
-            coefficients = np.linalg.solve(rows.T @ rows, rows.T @ values[bright])
-        except np.linalg.LinAlgError:
-            break
-        fitted = design @ coefficients
-        bright = (values > 0.8 * fitted) & (values < upper * fitted)
-    return coefficients
+    return _cilia.vision_fit_backlight(
+        np.ascontiguousarray(values, dtype=np.float64),
+        np.ascontiguousarray(design, dtype=np.float64),
+        np.ascontiguousarray(bright, dtype=np.bool_),
+        int(iterations),
+        float(upper),
+    )

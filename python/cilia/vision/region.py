@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cilia import _cilia
-from cilia.vision.backlight import fit_backlight, quadratic_terms
+from cilia.vision.backlight import quadratic_terms
 from cilia.vision.calibration import Calibration
 
 __all__ = [
@@ -292,14 +292,13 @@ def threshold_surface(
     values = gray[region.samples[:, 1], region.samples[:, 0]].astype(np.float64)
     if values.size < 12 or values.max() - values.min() < 1.0:
         return None
-    coefficients = fit_backlight(values, region.design, values > _otsu_of_values(values), 2)
-    if coefficients is None:
+    # fit_backlight(values, design, values > _otsu_of_values(values), 2), the surface at the
+    # samples (positive or no threshold) and the two-class level of values / surface, in one
+    # call to the extension (rust/vision_kernels.rs).
+    fitted = _cilia.vision_backlight_threshold(values, region.design)
+    if fitted is None:
         return None
-    surface = region.design @ coefficients
-    if not np.all(surface > 0.0):
-        return None
-    ratio = values / surface
-    cut = _otsu_of_values(np.clip(ratio * 128.0, 0.0, 255.0)) / 128.0
+    coefficients, cut = fitted
     coarse = np.tensordot(coefficients, region.coarse, axes=1) * cut
     height, width = gray.shape
     # Upsampled as 8-bit: the mask only has to be right to a pixel (the edges are placed to a
