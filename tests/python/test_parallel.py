@@ -1,5 +1,5 @@
 """Extraction on several processes (cilia.vision.parallel) gives the serial run's rows, row for
-row, on a whole file and a truncated one, and up to the damage on a damaged one."""
+row, on a whole file, a truncated one and a damaged one."""
 
 from __future__ import annotations
 
@@ -45,11 +45,10 @@ def test_parallel_run_of_a_truncated_file_says_so(rendered, tmp_path):
     np.testing.assert_array_equal(rows(serial), rows(parallel))
 
 
-def test_parallel_run_of_a_damaged_file_keeps_the_rows_before_the_damage(rendered, tmp_path):
-    # 20 kB of noise over the middle of an MJPEG AVI. Before the damage both runs keep every
-    # row, identical and right. After it FFmpeg's demuxer reads on with frames it can no longer
-    # place (serial and parallel alike: rows there can be wrong, see the closing notes); the
-    # serial reader then runs short of the header's count and says so.
+def test_parallel_run_of_a_damaged_file_is_the_serial_run(rendered, tmp_path):
+    # 20 kB of noise over the middle of an MJPEG AVI: three frames lost. The AVI's index numbers
+    # every frame after the damage (FFmpeg's demuxer would renumber them), so the serial and
+    # the parallel run have the same rows, one per frame, the lost frames flagged.
     data = bytearray(rendered.path.read_bytes())
     middle = len(data) // 2
     noise = np.random.default_rng(0).integers(0, 256, 20_000, dtype=np.uint8)
@@ -58,11 +57,13 @@ def test_parallel_run_of_a_damaged_file_keeps_the_rows_before_the_damage(rendere
     broken.write_bytes(bytes(data))
     serial = video.extract(broken, None, rendered.calibration, workers=1)
     parallel = video.extract(broken, None, rendered.calibration, workers=2)
-    assert serial.summary.fault is not None
-    before = 100
-    np.testing.assert_array_equal(rows(serial)[:before], rows(parallel)[:before])
-    assert serial.ok[:before].all()
-    error = np.abs(serial.q[:before] - rendered.q[:before])
+    np.testing.assert_array_equal(rows(serial), rows(parallel))
+    assert serial.frame.tolist() == list(range(len(rendered.q)))
+    assert serial.summary.fault is None
+    assert parallel.summary.fault is None
+    assert 1 <= (~serial.ok).sum() <= 5
+    good = serial.ok
+    error = np.abs(serial.q[good] - rendered.q[serial.frame[good]])
     assert np.all(error <= 0.03 * np.ptp(rendered.q, axis=0))
 
 

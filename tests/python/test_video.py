@@ -216,25 +216,53 @@ def test_truncated_file_keeps_the_rows_before_the_fault(tmp_path, suffix):
     assert "DECODE_ERROR" in output.read_text().splitlines()[-1]
 
 
-def test_corrupt_bytes_mid_file_keep_earlier_rows(tmp_path):
-    # 30 kB of noise over the middle of an MJPEG AVI (about four frames' worth): FFmpeg stops
-    # or skips there. Whatever it does, nothing raises, the rows before the damage are all
-    # there and right, and every row's frame number and time still match the video's.
+@pytest.mark.parametrize("noise_bytes", [30_000, 80_000])
+def test_corrupt_bytes_mid_file_lose_only_the_damaged_frames(tmp_path, noise_bytes):
+    # Noise over the middle of an MJPEG AVI (about four or ten frames' worth). FFmpeg's demuxer
+    # resynchronises after it and numbers the next frames as if nothing was lost; the AVI's
+    # own index puts each frame back at its number. So: one row per frame of the video, the
+    # lost ones flagged DECODE_ERROR (a partial run), every measured row the right frame.
     rendered = small_video(tmp_path / "full.avi")
     data = bytearray(rendered.path.read_bytes())
     middle = len(data) // 2
-    noise = np.random.default_rng(0).integers(0, 256, 30_000, dtype=np.uint8)
+    noise = np.random.default_rng(0).integers(0, 256, noise_bytes, dtype=np.uint8)
     data[middle : middle + noise.size] = noise.tobytes()
     broken = tmp_path / "broken.avi"
     broken.write_bytes(bytes(data))
     result = video.extract(broken, None, rendered.calibration)
-    assert result.summary.fault is not None
-    assert result.ok[:45].all()
-    assert result.frame[:45].tolist() == list(range(45))
+    assert result.frame.tolist() == list(range(100))
+    assert result.time == pytest.approx(result.frame / FPS, abs=1e-6)
+    lost = np.flatnonzero(~result.ok)
+    assert 2 <= lost.size <= noise_bytes // 4000  # frames are ~7.5 kB: the damaged ones only
+    assert np.ptp(lost) == lost.size - 1  # one stretch, where the noise is
+    assert all(video.FrameFlag(f) & video.FrameFlag.DECODE_ERROR for f in result.flags[lost])
+    assert result.summary.failures == {"DECODE_ERROR": lost.size}
+    assert result.summary.fault is None  # the file itself is complete
     good = result.ok
-    assert result.time[good] == pytest.approx(result.frame[good] / FPS, abs=1e-6)
     error = np.abs(result.q[good] - rendered.q[result.frame[good]])
     assert np.all(error <= 0.03 * np.ptp(rendered.q, axis=0))
+
+
+def test_avi_index_names_every_chunk_in_order(tmp_path):
+    import av
+
+    from cilia.vision.avi_index import avi_frame_positions
+
+    rendered = small_video(tmp_path / "v.avi", frames=30)
+    positions = avi_frame_positions(rendered.path)
+    with av.open(str(rendered.path)) as container:
+        packets = [p.pos for p in container.demux(container.streams.video[0]) if p.size]
+    # Independently: the demuxer's packet positions of the undamaged file, in order.
+    assert positions == {pos: frame for frame, pos in enumerate(packets)}
+    # Not an AVI, or an index that does not match the chunks it names: no index.
+    other = small_video(tmp_path / "v.mkv", frames=5)
+    assert avi_frame_positions(other.path) is None
+    data = bytearray(rendered.path.read_bytes())
+    index = data.rfind(b"idx1")
+    data[index + 8 : index + 24] = b"\x00" * 16  # the first entry names no chunk
+    bad = tmp_path / "bad-index.avi"
+    bad.write_bytes(bytes(data))
+    assert avi_frame_positions(bad) is None
 
 
 def test_unreadable_files_give_a_clear_error(tmp_path):

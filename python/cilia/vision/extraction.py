@@ -55,7 +55,8 @@ FAILURE_HINTS = {
     "FEW_POINTS": "too little centreline per segment; check --lengths",
     "POOR_FIT": "the centreline is far from two arcs (something overlaps the cilium, or it is "
     "not piecewise constant curvature); ExtractionSettings.max_residual sets the tolerance",
-    "DECODE_ERROR": "the file is damaged or truncated from there on; rows before it are kept",
+    "DECODE_ERROR": "the file is damaged there (frames that could not be decoded) or ends early; "
+    "every other row is kept",
     "ERROR": "the measurement raised; the messages follow",
 }
 """For each :class:`FrameFlag`, the likely cause and the option that would fix it (printed by
@@ -336,9 +337,18 @@ def _run(
     started = _time.perf_counter()
     complete = False
     try:
+        last = -1
         for index, time, measurement, error in measured:
             if error is not None and len(summary.errors) < 10:
                 summary.errors.append(error)
+            # Frames a damaged file lost between two decoded ones: a flagged row each, so that
+            # every frame of the video has its row and the run says it was partial.
+            for lost in range(last + 1, index):
+                lost_time = time - (index - lost) / fps if fps > 0 else math.nan
+                rows.add(lost, lost_time, failed_measurement(FrameFlag.DECODE_ERROR))
+                summary.frames += 1
+                summary.failures["DECODE_ERROR"] = summary.failures.get("DECODE_ERROR", 0) + 1
+            last = max(last, index)
             rows.add(index, time, measurement)
             summary.frames += 1
             if measurement.ok:

@@ -76,6 +76,7 @@ class ParallelMeasurements:
         self.chunk = chunk
         self.fault: str | None = None
         self.rows = 0
+        self.last_index = -1
 
     def __iter__(self) -> Iterator[Row]:
         # Forked: the workers inherit the imported pipeline (no second import, no re-run of the
@@ -100,6 +101,7 @@ class ParallelMeasurements:
                     rows, fault = future.result()
                     for row in rows:
                         self.rows += 1
+                        self.last_index = max(self.last_index, row[0])
                         yield row
                     if fault is not None:
                         self.fault = f"decoding failed after {self.rows} frames: " + (
@@ -109,8 +111,10 @@ class ParallelMeasurements:
             finally:
                 for future in futures:
                     future.cancel()
-        if self.rows < self.expected - self.slack:
+        # The end is what counts, not the number of rows: frames a damaged file lost in the
+        # middle are gaps the extraction flags row by row (as the serial reader does).
+        if self.last_index + 1 < self.expected - self.slack:
             self.fault = (
-                f"the file ends after {self.rows} frames but its header announces "
+                f"the file ends after {self.last_index + 1} frames but its header announces "
                 f"{self.expected} (truncated?)"
             )

@@ -1,4 +1,11 @@
-"""Reading video files frame by frame (PyAV), remembering why decoding stopped."""
+"""Reading video files frame by frame (PyAV), remembering why decoding stopped.
+
+Frame numbers follow the file, not the count of decoded frames: from the time stamps, or, for
+an AVI file with an intra-only codec, from the file's own chunk index
+(:func:`cilia.vision.avi_index.avi_frame_positions`), because FFmpeg's AVI demuxer renumbers
+every frame after a damaged stretch. Frames a damaged file loses leave a gap in the numbers
+(the extraction writes a flagged row for each).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from cilia.vision.avi_index import avi_frame_positions
 
 
 class VideoFrames:
@@ -40,8 +49,23 @@ class VideoFrames:
             # rounding.
             self.expected = round(self.container.duration / 1e6 * self.fps) or None
             self.slack = 1
+        # AVI: each packet's byte position names its frame (see the module notes).
+        self.positions: dict[int, int] | None = None
+        if "avi" in self.container.format.name.split(","):
+            codec = self.stream.codec_context.codec
+            if getattr(codec, "intra_only", False):
+                self.positions = avi_frame_positions(path, self.stream.index)
+            if self.positions is not None and self.expected not in (None, len(self.positions)):
+                self.positions = None  # the index and the header disagree: trust neither
+        if self.positions is not None:
+            # One packet in, its frame out: no decoding threads, whose delay would hand a
+            # packet's frame out with a later packet (intra-only decoding is fast anyway).
+            self.stream.thread_type = "NONE"
         self.fault: str | None = None
         self.decoded = 0
+        # Frames decoded that the index cannot place (found at an offset it does not list).
+        self.unplaced = 0
+        self.last_index = -1
         start = self.stream.start_time
         self.start = float(start * self.stream.time_base) if start is not None else 0.0
 
@@ -50,10 +74,10 @@ class VideoFrames:
         if (
             self.fault is None
             and self.expected is not None
-            and self.decoded < self.expected - self.slack
+            and self.last_index + 1 < self.expected - self.slack
         ):
             self.fault = (
-                f"the file ends after {self.decoded} frames but its header announces "
+                f"the file ends after {self.last_index + 1} frames but its header announces "
                 f"{self.expected} (truncated?)"
             )
 
@@ -71,6 +95,9 @@ class VideoFrames:
                 yield index, time, image
 
     def _frames(self) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
+        if self.positions is not None:
+            yield from self._indexed_frames()
+            return
         av = self._av
         iterator = self.container.decode(self.stream)
         previous: int | None = None
@@ -93,7 +120,36 @@ class VideoFrames:
                 time = index / self.fps
             previous = index
             self.decoded += 1
+            self.last_index = max(self.last_index, index)
             yield index, time, luma(frame)
+
+    def _indexed_frames(self) -> Iterator[tuple[int, float, NDArray[np.uint8]]]:
+        """Packet by packet (intra-only: one packet is one frame), numbered by the index."""
+        av = self._av
+        positions = self.positions
+        assert positions is not None
+        packets = self.container.demux(self.stream)
+        while True:
+            try:
+                packet = next(packets)
+            except StopIteration:
+                break
+            except (av.error.FFmpegError, OSError, ValueError) as error:
+                self.fault = f"reading failed after {self.decoded} frames: {error}"
+                break
+            index = positions.get(packet.pos) if packet.pos is not None else None
+            try:
+                frames = packet.decode()
+            except (av.error.FFmpegError, ValueError):
+                continue  # a damaged frame: its number stays a gap
+            for frame in frames:
+                if index is None:
+                    self.unplaced += 1  # the demuxer resynchronised mid-chunk: no frame number
+                    continue
+                time = self.start + index / self.fps if math.isfinite(self.fps) else math.nan
+                self.decoded += 1
+                self.last_index = max(self.last_index, index)
+                yield index, time, luma(frame)
 
     def close(self) -> None:
         self.container.close()
