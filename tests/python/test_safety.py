@@ -5,6 +5,7 @@ Includes a hypothesis property test over the public API."""
 from __future__ import annotations
 
 import math
+import pickle
 import subprocess
 import sys
 import textwrap
@@ -231,6 +232,14 @@ def test_an_unstable_step_along_a_closed_loop_is_not_silent(params, loop):
                        x0=[1.35 / params.length[0], 0.8 / params.length[1], 0, 0])  # fmt: skip
     assert e.value.kind == "step_too_large"
     assert 4e-5 < e.value.recommended_dt < 6e-5
+    # It crosses process boundaries (Dask workers, multiprocessing) with what it carries.
+    back = pickle.loads(pickle.dumps(e.value))
+    assert type(back) is cilia.SimulationError
+    assert cilia.SimulationError.__module__ == "cilia._cilia"
+    assert str(back) == str(e.value)
+    assert back.kind == "step_too_large"
+    assert back.recommended_dt == e.value.recommended_dt
+    np.testing.assert_array_equal(back.partial.q, e.value.partial.q)
 
 
 @pytest.mark.parametrize(
