@@ -15,8 +15,9 @@ many frames the window measured. ``--settings`` picks the measurement's
 threshold: ``default`` (adaptive, a threshold surface), ``even`` (one Otsu level per frame) or
 ``fixed`` (``threshold=115``).
 
-The adaptive threshold fits a surface by least squares; on a two-core VM OpenBLAS's threads
-cost more than they give there. Compare with ``OPENBLAS_NUM_THREADS=1``.
+The adaptive threshold fits a surface by least squares, in the extension since the per-frame
+kernels moved to Rust (``rust/vision_kernels.rs``): OpenBLAS's threads, which cost more than
+they gave on a two-core VM, no longer take part (``OPENBLAS_NUM_THREADS`` is still printed).
 
 Run: ``python benches/python/bench_tracker.py [--frames 300] [--rounds 3]``.
 """
