@@ -5,7 +5,7 @@
 //! step and in the same floating-point precision (`f32` where NumPy computes in `float32`), so
 //! that the results agree bit for bit or, where NumPy sums with BLAS in another order, to
 //! rounding (`tests/python/test_vision_kernels.py` holds the Python versions as references).
-//! Points are interleaved `(u, v)` pairs in flat slices (`[u0, v0, u1, v1, ...]`), in pixels
+//! Points are interleaved `(u, v)` pairs in flat slices (`\[u0, v0, u1, v1, ...\]`), in pixels
 //! unless said otherwise. The kernels allocate nothing: results and scratch space are the
 //! caller's buffers; they never panic on well-sized buffers (the sizes are documented and
 //! checked with `assert!`, a caller's bug).
@@ -47,8 +47,8 @@ fn wrap(i: usize, offset: isize, n: usize) -> usize {
     (i as isize + offset).rem_euclid(n as isize) as usize
 }
 
-/// One channel of a periodic symmetric correlation: `out[i] = w0 x[i] + sum_k w_k (x[i-k] +
-/// x[i+k])`, in the order SciPy's `NI_Correlate1D` sums a symmetric kernel (the outermost
+/// One channel of a periodic symmetric correlation: `out\[i\] = w0 x\[i\] + sum_k w_k (x\[i-k\] +
+/// x\[i+k\])`, in the order SciPy's `NI_Correlate1D` sums a symmetric kernel (the outermost
 /// pair first).
 #[inline]
 fn correlate_at(x: impl Fn(usize) -> f64, i: usize, n: usize, half: &[f64]) -> f64 {
@@ -114,7 +114,7 @@ pub fn gaussian_wrap_f32(input: &[f32], weights: &[f64], out: &mut [f32]) {
 ///   none (the outline is `raw`);
 /// * `tangent_weights`: the kernel of the more strongly smoothed copy the tangents are taken
 ///   from (`np.gradient` of it: central differences, one-sided at both ends);
-/// * `offsets`: the offsets along the normal where the image is sampled, `k` values [px];
+/// * `offsets`: the offsets along the normal where the image is sampled, `k` values \[px\];
 /// * out: `outline` and `normal` (`2 n` each), `map_u` and `map_v` (`n k` each, row `i` the
 ///   samples of point `i`, float32 as `cv2.remap` takes them), `scratch` (`2 n`).
 ///
@@ -189,7 +189,7 @@ pub fn outline_normals(
 pub struct LocalLevel<'a> {
     /// The kernel of the smoothing along the outline (see [`gaussian_wrap`]).
     pub weights: &'a [f64],
-    /// Below this smoothed contrast [grey level] a point keeps the global level.
+    /// Below this smoothed contrast \[grey level\] a point keeps the global level.
     pub min_contrast: f64,
 }
 
@@ -198,9 +198,9 @@ pub struct LocalLevel<'a> {
 ///
 /// * `samples`: the grey levels sampled at `offsets` along each normal, `n` rows of `k`
 ///   float32 values (`cv2.remap` of the maps of [`outline_normals`]), dark inside first;
-/// * `offsets`: the `k` offsets [px], evenly spaced;
+/// * `offsets`: the `k` offsets \[px\], evenly spaced;
 /// * `outline`, `normal`: from [`outline_normals`], `2 n` each;
-/// * `level`: the global threshold [grey level]; the edge level is `level + 0.5`, or with
+/// * `level`: the global threshold \[grey level\]; the edge level is `level + 0.5`, or with
 ///   `local` the local half level where the local contrast is at least `min_contrast`;
 /// * out: `refined` (`2 n`), `scratch` (`4 n` float32).
 ///
@@ -445,9 +445,9 @@ pub fn otsu_of_histogram(histogram: &[f64; 256]) -> Option<f64> {
 }
 
 /// The two-class threshold of sparse grey levels (`cilia.vision.region._otsu_of_values`):
-/// Otsu's threshold of their histogram (bins of the values clipped to `[0, 255]` and truncated;
+/// Otsu's threshold of their histogram (bins of the values clipped to `\[0, 255\]` and truncated;
 /// 0 when it has none), then four Ridler–Calvard steps toward half-way between the two classes'
-/// means. `values` [grey level] must be finite.
+/// means. `values` \[grey level\] must be finite.
 pub fn otsu_of_values(values: &[f64]) -> f64 {
     let mut histogram = [0.0; 256];
     let mut sums = [0.0; 256];
@@ -478,7 +478,7 @@ pub const BACKLIGHT_TERMS: usize = 6;
 
 /// The quadratic backlight through the `bright` samples (`cilia.vision.backlight.fit_backlight`):
 /// least squares by the normal equations on the bright rows, refitted `iterations - 1` more
-/// times on the samples within `[0.8, upper]` times the fit. `values` [grey level] holds `m`
+/// times on the samples within `\[0.8, upper\]` times the fit. `values` \[grey level\] holds `m`
 /// samples, `design` their `m` rows of [`BACKLIGHT_TERMS`] terms (row-major), `bright` the
 /// first selection (updated in place). Writes the coefficients and returns `true`; `false`
 /// (and `coefficients` untouched) when fewer than 12 samples are bright or the first normal
@@ -569,7 +569,7 @@ fn solve_dense<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<
 /// The numbers of `cilia.vision.region.threshold_surface`: the backlight fitted on the samples
 /// brighter than their two-class threshold ([`otsu_of_values`], two rounds of
 /// [`fit_backlight`]), then the dark-to-bright ratio: the two-class threshold of the samples
-/// over the surface (times 128, clipped to `[0, 255]`) over 128. `None` when the fit fails or
+/// over the surface (times 128, clipped to `\[0, 255\]`) over 128. `None` when the fit fails or
 /// the surface is not positive at every sample. `bright` and `ratio` are scratch (`m` each).
 ///
 /// # Panics
@@ -630,7 +630,7 @@ fn versine_over_t(t: f64) -> f64 {
     }
 }
 
-/// End point and end angle [rad] of segment 1 (curvature `kappa` [1/m], length [m]) from the
+/// End point and end angle \[rad\] of segment 1 (curvature `kappa` \[1/m\], length \[m\]) from the
 /// base: the origin, tangent +y.
 fn first_end(kappa: f64, length: f64) -> ((f64, f64), f64) {
     let t = kappa * length;
@@ -645,9 +645,9 @@ fn pose_coordinates(x: f64, y: f64, origin: (f64, f64), sin_a: f64, cos_a: f64) 
     (dx * sin_a + dy * cos_a, dx * cos_a - dy * sin_a)
 }
 
-/// `cilia.vision.fits.fit_arc_with_pose`: the curvature [1/m] of the arc through `origin` [m]
-/// with tangent angle `angle` [rad] (from +y toward +x) fitted to `points` (interleaved, model
-/// frame [m]), and the RMS of its residuals [m]; NaN for fewer than 2 points.
+/// `cilia.vision.fits.fit_arc_with_pose`: the curvature \[1/m\] of the arc through `origin` \[m\]
+/// with tangent angle `angle` \[rad\] (from +y toward +x) fitted to `points` (interleaved, model
+/// frame \[m\]), and the RMS of its residuals \[m\]; NaN for fewer than 2 points.
 pub fn fit_arc_with_pose(points: &[f64], origin: (f64, f64), angle: f64) -> (f64, f64) {
     let n = points.len() / 2;
     let (sin_a, cos_a) = (libm::sin(angle), libm::cos(angle));
@@ -672,11 +672,11 @@ pub fn fit_arc_with_pose(points: &[f64], origin: (f64, f64), angle: f64) -> (f64
     (kappa, libm::sqrt(rr / n as f64))
 }
 
-/// The curvatures `(q1, q2)` [1/m] of both segments and the RMS residuals [m] of their fits,
+/// The curvatures `(q1, q2)` \[1/m\] of both segments and the RMS residuals \[m\] of their fits,
 /// as `cilia.vision.fits.fit_segments` computes them with `method="pose"`.
 ///
-/// `first` and `second` are each segment's centreline points (interleaved, model frame [m]:
-/// base at the origin, base tangent +y); `length1` [m] is segment 1's length. Segment 1 is
+/// `first` and `second` are each segment's centreline points (interleaved, model frame \[m\]:
+/// base at the origin, base tangent +y); `length1` \[m\] is segment 1's length. Segment 1 is
 /// fitted from the base, segment 2 from segment 1's fitted end pose; with `joint` both are then
 /// refined together by `iterations` Gauss–Newton steps on the same residuals (`d r2 / d q1` by
 /// a central difference of step `1e-4 / length1`), stopping early on a singular step. NaN where
@@ -697,11 +697,11 @@ pub fn fit_two_arcs(
     refine_two_arcs(first, second, [q1, q2], length1, iterations)
 }
 
-/// The joint refinement of [`fit_two_arcs`] from the curvatures `q` [1/m]:
+/// The joint refinement of [`fit_two_arcs`] from the curvatures `q` \[1/m\]:
 /// `cilia.vision.fits._fit_joint`. `iterations` Gauss–Newton steps on the residuals of both
 /// segments' pose fits (segment 2's pose at the end of segment 1, `d r2 / d q1` by a central
 /// difference of step `1e-4 / length1`), stopping early on a singular step; returns the
-/// curvatures and both segments' RMS residuals [m] at them.
+/// curvatures and both segments' RMS residuals \[m\] at them.
 pub fn refine_two_arcs(
     first: &[f64],
     second: &[f64],
