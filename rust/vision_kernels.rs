@@ -5,7 +5,7 @@
 //! step and in the same floating-point precision (`f32` where NumPy computes in `float32`), so
 //! that the results agree bit for bit or, where NumPy sums with BLAS in another order, to
 //! rounding (`tests/python/test_vision_kernels.py` holds the Python versions as references).
-//! Points are interleaved `(u, v)` pairs in flat slices (`\[u0, v0, u1, v1, ...\]`), in pixels
+//! Points are interleaved `(u, v)` pairs in flat slices (`[u0, v0, u1, v1, ...]`), in pixels
 //! unless said otherwise. The kernels allocate nothing: results and scratch space are the
 //! caller's buffers; they never panic on well-sized buffers (the sizes are documented and
 //! checked with `assert!`, a caller's bug).
@@ -47,8 +47,8 @@ fn wrap(i: usize, offset: isize, n: usize) -> usize {
     (i as isize + offset).rem_euclid(n as isize) as usize
 }
 
-/// One channel of a periodic symmetric correlation: `out\[i\] = w0 x\[i\] + sum_k w_k (x\[i-k\] +
-/// x\[i+k\])`, in the order SciPy's `NI_Correlate1D` sums a symmetric kernel (the outermost
+/// One channel of a periodic symmetric correlation: `out[i] = w0 x[i] + sum_k w_k (x[i-k] +
+/// x[i+k])`, in the order SciPy's `NI_Correlate1D` sums a symmetric kernel (the outermost
 /// pair first).
 #[inline]
 fn correlate_at(x: impl Fn(usize) -> f64, i: usize, n: usize, half: &[f64]) -> f64 {
@@ -445,7 +445,7 @@ pub fn otsu_of_histogram(histogram: &[f64; 256]) -> Option<f64> {
 }
 
 /// The two-class threshold of sparse grey levels (`cilia.vision.region._otsu_of_values`):
-/// Otsu's threshold of their histogram (bins of the values clipped to `\[0, 255\]` and truncated;
+/// Otsu's threshold of their histogram (bins of the values clipped to `[0, 255]` and truncated;
 /// 0 when it has none), then four Ridler–Calvard steps toward half-way between the two classes'
 /// means. `values` \[grey level\] must be finite.
 pub fn otsu_of_values(values: &[f64]) -> f64 {
@@ -478,7 +478,7 @@ pub const BACKLIGHT_TERMS: usize = 6;
 
 /// The quadratic backlight through the `bright` samples (`cilia.vision.backlight.fit_backlight`):
 /// least squares by the normal equations on the bright rows, refitted `iterations - 1` more
-/// times on the samples within `\[0.8, upper\]` times the fit. `values` \[grey level\] holds `m`
+/// times on the samples within `[0.8, upper]` times the fit. `values` \[grey level\] holds `m`
 /// samples, `design` their `m` rows of [`BACKLIGHT_TERMS`] terms (row-major), `bright` the
 /// first selection (updated in place). Writes the coefficients and returns `true`; `false`
 /// (and `coefficients` untouched) when fewer than 12 samples are bright or the first normal
@@ -569,7 +569,7 @@ fn solve_dense<const N: usize>(mut a: [[f64; N]; N], mut b: [f64; N]) -> Option<
 /// The numbers of `cilia.vision.region.threshold_surface`: the backlight fitted on the samples
 /// brighter than their two-class threshold ([`otsu_of_values`], two rounds of
 /// [`fit_backlight`]), then the dark-to-bright ratio: the two-class threshold of the samples
-/// over the surface (times 128, clipped to `\[0, 255\]`) over 128. `None` when the fit fails or
+/// over the surface (times 128, clipped to `[0, 255]`) over 128. `None` when the fit fails or
 /// the surface is not positive at every sample. `bright` and `ratio` are scratch (`m` each).
 ///
 /// # Panics
