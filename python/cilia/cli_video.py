@@ -58,6 +58,55 @@ class Method(str, Enum):
     hyper = "hyper"
 
 
+# The calibration and measurement options extract and track-video share: one definition each.
+ScaleOption = Annotated[
+    float | None,
+    typer.Option(
+        help="Pixels per metre (> 0). Default: from the known length in the reference frame."
+    ),
+]
+BaseOption = Annotated[
+    str | None,
+    typer.Option(help="Base position U,V in pixels (V down). Default: found at the holder."),
+]
+DirectionOption = Annotated[
+    float | None,
+    typer.Option(
+        help="Base tangent's image angle in degrees, counter-clockwise from +U on screen (90 = up)."
+    ),
+]
+MirrorOption = Annotated[
+    bool,
+    typer.Option(
+        help="Model +x (where q > 0 bends) is counter-clockwise from the base tangent on screen."
+    ),
+]
+RoiOption = Annotated[
+    str | None, typer.Option(help="Region X,Y,WIDTH,HEIGHT in pixels to analyse.")
+]
+LengthsOption = Annotated[
+    str, typer.Option(help="Segment lengths L1,L2 in metres, base segment first.")
+]
+DiameterOption = Annotated[float, typer.Option(help="Cilium diameter in metres (> 0).")]
+TipOption = Annotated[Tip, typer.Option(help="Tip shape.")]
+# The default threshold follows the backlight (ExtractionSettings(illumination="uneven")).
+ThresholdOption = Annotated[
+    int | None,
+    typer.Option(
+        help="Fixed grey threshold in [0, 255] (cilium at or below). Default: adaptive, "
+        "following the backlight."
+    ),
+]
+MethodOption = Annotated[
+    Method,
+    typer.Option(help="pose: curvature with the base pose known; hyper: free circle fit."),
+]
+ReferenceFrameOption = Annotated[
+    int,
+    typer.Option(help="Index (>= 0) of a frame with the cilium straight, to calibrate from."),
+]
+
+
 class Audio(str, Enum):
     """Where valve clicks go."""
 
@@ -152,52 +201,17 @@ def extract(
     output: Annotated[
         Path, typer.Option("--output", "-o", help="CSV of curvatures per frame to write.")
     ] = Path("curvatures.csv"),
-    scale: Annotated[
-        float | None,
-        typer.Option(
-            help="Pixels per metre (> 0). Default: from the known length in the reference frame."
-        ),
-    ] = None,
-    base: Annotated[
-        str | None,
-        typer.Option(help="Base position U,V in pixels (V down). Default: found at the holder."),
-    ] = None,
-    direction: Annotated[
-        float | None,
-        typer.Option(
-            help="Base tangent's image angle in degrees, counter-clockwise from +U on screen "
-            "(90 = up)."
-        ),
-    ] = None,
-    mirror: Annotated[
-        bool,
-        typer.Option(
-            help="Model +x (where q > 0 bends) is counter-clockwise from the base tangent on "
-            "screen."
-        ),
-    ] = False,
-    roi: Annotated[
-        str | None, typer.Option(help="Region X,Y,WIDTH,HEIGHT in pixels to analyse.")
-    ] = None,
-    lengths: Annotated[
-        str, typer.Option(help="Segment lengths L1,L2 in metres, base segment first.")
-    ] = "3e-3,5e-3",
-    diameter: Annotated[float, typer.Option(help="Cilium diameter in metres (> 0).")] = 1e-3,
-    tip: Annotated[Tip, typer.Option(help="Tip shape.")] = Tip.round,
-    threshold: Annotated[
-        int | None,
-        typer.Option(
-            help="Fixed grey threshold in [0, 255] (cilium at or below). Default: Otsu per frame."
-        ),
-    ] = None,
-    method: Annotated[
-        Method,
-        typer.Option(help="pose: curvature with the base pose known; hyper: free circle fit."),
-    ] = (Method.pose),
-    reference_frame: Annotated[
-        int,
-        typer.Option(help="Index (>= 0) of a frame with the cilium straight, to calibrate from."),
-    ] = 0,
+    scale: ScaleOption = None,
+    base: BaseOption = None,
+    direction: DirectionOption = None,
+    mirror: MirrorOption = False,
+    roi: RoiOption = None,
+    lengths: LengthsOption = "3e-3,5e-3",
+    diameter: DiameterOption = 1e-3,
+    tip: TipOption = Tip.round,
+    threshold: ThresholdOption = None,
+    method: MethodOption = Method.pose,
+    reference_frame: ReferenceFrameOption = 0,
     refine: Annotated[
         bool,
         typer.Option(help="Refine the base pose on the first 100 frames before the run."),
@@ -665,52 +679,17 @@ def track_video(
             "(>= 0). Default: a tenth of the cilium's length."
         ),
     ] = None,
-    scale: Annotated[
-        float | None,
-        typer.Option(
-            help="Pixels per metre (> 0). Default: from the known length in the reference frame."
-        ),
-    ] = None,
-    base: Annotated[
-        str | None,
-        typer.Option(help="Base position U,V in pixels (V down). Default: found at the holder."),
-    ] = None,
-    direction: Annotated[
-        float | None,
-        typer.Option(
-            help="Base tangent's image angle in degrees, counter-clockwise from +U on screen "
-            "(90 = up)."
-        ),
-    ] = None,
-    mirror: Annotated[
-        bool,
-        typer.Option(
-            help="Model +x (where q > 0 bends) is counter-clockwise from the base tangent on "
-            "screen."
-        ),
-    ] = False,
-    roi: Annotated[
-        str | None, typer.Option(help="Region X,Y,WIDTH,HEIGHT in pixels to analyse.")
-    ] = None,
-    lengths: Annotated[
-        str, typer.Option(help="Segment lengths L1,L2 in metres, base segment first.")
-    ] = "3e-3,5e-3",
-    diameter: Annotated[float, typer.Option(help="Cilium diameter in metres (> 0).")] = 1e-3,
-    tip: Annotated[Tip, typer.Option(help="Tip shape.")] = Tip.round,
-    threshold: Annotated[
-        int | None,
-        typer.Option(
-            help="Fixed grey threshold in [0, 255] (cilium at or below). Default: adaptive."
-        ),
-    ] = None,
-    method: Annotated[
-        Method,
-        typer.Option(help="pose: curvature with the base pose known; hyper: free circle fit."),
-    ] = (Method.pose),
-    reference_frame: Annotated[
-        int,
-        typer.Option(help="Index (>= 0) of a frame with the cilium straight, to calibrate from."),
-    ] = 0,
+    scale: ScaleOption = None,
+    base: BaseOption = None,
+    direction: DirectionOption = None,
+    mirror: MirrorOption = False,
+    roi: RoiOption = None,
+    lengths: LengthsOption = "3e-3,5e-3",
+    diameter: DiameterOption = 1e-3,
+    tip: TipOption = Tip.round,
+    threshold: ThresholdOption = None,
+    method: MethodOption = Method.pose,
+    reference_frame: ReferenceFrameOption = 0,
     refine: Annotated[
         bool,
         typer.Option(
