@@ -315,14 +315,6 @@ class Trapezoid:
         return dataclasses.replace(self, delay=float(delay))
 
 
-def _derivative(designed: dict[str, Any], derivative_time: float) -> tuple[float, float] | None:
-    """The robust law's ``kd = kp·derivative_time`` per segment, from the ``kp`` in use."""
-    kp = designed.get("kp")
-    if kp is None or not derivative_time > 0.0:
-        return None  # none asked for, or invalid: the core names derivative_time
-    return (kp[0] * derivative_time, kp[1] * derivative_time)
-
-
 class Controller:
     """The two-stage tracking controller (eq. 4 + eq. 5, corrected), with its memory.
 
@@ -585,7 +577,7 @@ class Controller:
             law,
             kp=designed.get("kp", kp),
             ki=designed.get("ki", ki),
-            kd=kd if kd is not None or not robust else _derivative(designed, derivative_time),
+            kd=kd,
             derivative_time=derivative_time,
             kappa=kappa,
             singular_threshold=singular_threshold,

@@ -296,10 +296,11 @@ impl PyController {
                 ];
                 let kp0 = [loop_gain * static_gain[0], loop_gain * static_gain[1]];
                 let ki0 = [kp0[0] * integral_rate, kp0[1] * integral_rate];
-                let kd0 = [kp0[0] * derivative_time, kp0[1] * derivative_time];
                 let kp = gains(kp, "kp")?.unwrap_or(kp0);
                 let ki = gains(ki, "ki")?.unwrap_or(ki0);
-                let kd = gains(kd, "kd")?.unwrap_or(kd0);
+                // `kd = kp·derivative_time` with the kp in use (given or from the loop gain).
+                let kd =
+                    gains(kd, "kd")?.unwrap_or([kp[0] * derivative_time, kp[1] * derivative_time]);
                 for i in 0..2 {
                     check_gain(kp[i], "kp")?;
                     check_gain(ki[i], "ki")?;
