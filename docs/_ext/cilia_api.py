@@ -10,7 +10,6 @@ exactly these names, so the reference and the check cannot disagree on what is p
 from __future__ import annotations
 
 import importlib
-import inspect
 from pathlib import Path
 
 # In the order of the pipeline; the first module that exports a name documents it.
@@ -55,7 +54,7 @@ TITLES = {
 
 def is_documented(obj: object) -> bool:
     """Whether a public name gets its own page: classes and functions (constants do not)."""
-    return inspect.isclass(obj) or inspect.isroutine(obj) or callable(obj)
+    return callable(obj)
 
 
 def documented_names() -> dict[str, list[str]]:
@@ -67,7 +66,7 @@ def documented_names() -> dict[str, list[str]]:
         names = []
         for name in module.__all__:
             obj = getattr(module, name)
-            if inspect.ismodule(obj) or not is_documented(obj) or id(obj) in seen:
+            if not is_documented(obj) or id(obj) in seen:  # modules and constants: no page
                 continue
             seen.add(id(obj))
             names.append(name)

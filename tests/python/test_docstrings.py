@@ -1,13 +1,14 @@
 """Every public name has a numpydoc docstring, and every numeric argument states its unit.
 
-The public API is what the documentation site's reference lists (docs/_ext/cilia_api.py): the
-classes and functions in ``__all__`` of the modules in ``PUBLIC_MODULES``, and the public
-methods and properties their classes define (constants are described in their module's
-docstring). The check is numpydoc's own validator (the codes in :data:`CHECKS`) plus
-the project's unit rule: a parameter whose type is a number or an array of numbers carries its
-unit in square brackets at the end of its type, e.g. ``dt : float [s]``,
-``q : array_like, shape (2,) [1/m]``, ``gain : float [-]`` for a pure number. Integers that
-count things (frames, workers, cycles) and arrays of bools, integers or strings need none.
+The public API is what the documentation site's reference lists (``documented_names`` of
+docs/_ext/cilia_api.py: the classes and functions in ``__all__`` of its public modules, each
+under the first module that exports it; constants are described in their module's docstring),
+and the public methods and properties their classes define. The check is numpydoc's own
+validator (the codes in :data:`CHECKS`) plus the project's unit rule: a parameter whose type is
+a number or an array of numbers carries its unit in square brackets at the end of its type,
+e.g. ``dt : float [s]``, ``q : array_like, shape (2,) [1/m]``, ``gain : float [-]`` for a pure
+number. Integers that count things (frames, workers, cycles) and arrays of bools, integers or
+strings need none.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpydoc.validate as numpydoc_validate
 
 # The list the documentation site's API pages are written from (docs/_ext/cilia_api.py).
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "docs" / "_ext"))
-from cilia_api import PUBLIC_MODULES, is_documented
+from cilia_api import documented_names
 
 # numpydoc's codes: a docstring exists, a one-line summary ending in a period, every parameter
 # documented (and no unknown ones) with a type and a description, and a Returns section with a
@@ -55,28 +56,27 @@ UNIT = re.compile(r"\[[^\[\]]+\]\s*$")
 
 
 def public_objects() -> dict[str, object]:
-    """The documented names, each once, under the first module that exports it."""
-    found: dict[int, tuple[str, object]] = {}
-    for module_name in PUBLIC_MODULES:
+    """The documented names (the site's pages) and the public members their classes define."""
+    found: dict[str, object] = {}
+    seen: set[int] = set()
+    for module_name, names in documented_names().items():
         module = importlib.import_module(module_name)
-        for name in module.__all__:
+        for name in names:
             obj = getattr(module, name)
-            if not is_documented(obj) or id(obj) in found:
+            found[f"{module_name}.{name}"] = obj
+            if not inspect.isclass(obj):
                 continue
-            found[id(obj)] = (f"{module_name}.{name}", obj)
-            if inspect.isclass(obj):
-                for attr, member in vars(obj).items():
-                    if attr.startswith("_") or id(member) in found:
-                        continue
-                    if inspect.isclass(member):
-                        continue
-                    # A pyo3 class's properties are getset descriptors.
-                    wrapped = isinstance(member, (property, classmethod, staticmethod)) or (
-                        inspect.isgetsetdescriptor(member)
-                    )
-                    if callable(member) or wrapped:
-                        found[id(member)] = (f"{module_name}.{name}.{attr}", member)
-    return dict(found.values())
+            for attr, member in vars(obj).items():
+                if attr.startswith("_") or inspect.isclass(member) or id(member) in seen:
+                    continue
+                # A pyo3 class's properties are getset descriptors.
+                wrapped = isinstance(member, (property, classmethod, staticmethod)) or (
+                    inspect.isgetsetdescriptor(member)
+                )
+                if callable(member) or wrapped:
+                    seen.add(id(member))
+                    found[f"{module_name}.{name}.{attr}"] = member
+    return found
 
 
 PUBLIC = public_objects()

@@ -63,8 +63,6 @@ class VideoFrames:
             self.stream.thread_type = "NONE"
         self.fault: str | None = None
         self.decoded = 0
-        # Frames decoded that the index cannot place (found at an offset it does not list).
-        self.unplaced = 0
         self.last_index = -1
         start = self.stream.start_time
         self.start = float(start * self.stream.time_base) if start is not None else 0.0
@@ -144,8 +142,7 @@ class VideoFrames:
                 continue  # a damaged frame: its number stays a gap
             for frame in frames:
                 if index is None:
-                    self.unplaced += 1  # the demuxer resynchronised mid-chunk: no frame number
-                    continue
+                    continue  # the demuxer resynchronised mid-chunk: no frame number (a gap)
                 time = self.start + index / self.fps if math.isfinite(self.fps) else math.nan
                 self.decoded += 1
                 self.last_index = max(self.last_index, index)
