@@ -164,7 +164,8 @@ print(
 )
 
 fig, ax = plt.subplots(figsize=(5.5, 4.5))
-desired = np.vstack([loop.points(400), loop.points(400)[:1]])
+desired = loop.points(400)
+desired = np.vstack([desired, desired[:1]])  # closed for the plot
 last = closed.time > closed.time[-1] - 1 / frequency
 ax.plot(*(1e3 * desired.T), "k--", lw=1, label="desired loop")
 ax.plot(*(1e3 * closed.tip[last].T), lw=2, label="robust law, last cycle")

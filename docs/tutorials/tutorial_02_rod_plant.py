@@ -90,7 +90,8 @@ for label, sensing in cases.items():
 # the tip segment is the faster one).
 
 fig, ax = plt.subplots(figsize=(6, 4.8))
-desired = np.vstack([loop.points(400), loop.points(400)[:1]])
+desired = loop.points(400)
+desired = np.vstack([desired, desired[:1]])  # closed for the plot
 ax.plot(*(1e3 * desired.T), "k--", lw=1, label="desired loop")
 for label, run in runs.items():
     last = run.time > run.time[-1] - 1.0

@@ -111,7 +111,8 @@ ax.plot(run.time[frames], run.q_measured[frames, 1], ".", ms=3, label="$q_2$ tra
 ax.set_xlabel("time [s]")
 ax.set_ylabel("curvature [1/m]")
 ax.legend(fontsize=7)
-desired = np.vstack([loop.points(400), loop.points(400)[:1]])
+desired = loop.points(400)
+desired = np.vstack([desired, desired[:1]])  # closed for the plot
 bx.plot(*(1e3 * desired.T), "k--", lw=1, label="desired")
 last = run.time > run.time[-1] - 1.0
 bx.plot(*(1e3 * run.tip[~last].T), lw=0.8, color="0.7", label="tip, approach from rest")

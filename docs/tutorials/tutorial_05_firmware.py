@@ -78,7 +78,8 @@ print(
 )
 
 fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.6))
-desired = np.vstack([loop.points(400), loop.points(400)[:1]])
+desired = loop.points(400)
+desired = np.vstack([desired, desired[:1]])  # closed for the plot
 ax.plot(*(1e3 * desired.T), "k--", lw=1, label="desired loop")
 ax.plot(*(1e3 * run.tip.T), lw=1.2, label="tip, 8 s from the firmware's start")
 ax.set_aspect("equal")
