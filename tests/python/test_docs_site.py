@@ -34,7 +34,7 @@ from cilia_api import documented_names  # noqa: E402
 
 
 class Page(HTMLParser):
-    """The links, images and element ids of one HTML page."""
+    """The links (anchors, stylesheets, scripts), images and element ids of one HTML page."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -53,7 +53,7 @@ class Page(HTMLParser):
         if tag == "link" and a.get("href") and a.get("rel") == "stylesheet":
             self.links.append(a["href"])
         if tag == "script" and a.get("src"):
-            self.images.append(a["src"])
+            self.links.append(a["src"])
 
 
 def parse(path: Path) -> Page:
