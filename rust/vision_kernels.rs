@@ -25,6 +25,8 @@
 //!   sums and the solve are not BLAS's and LAPACK's).
 //! * [`fit_two_arcs`]: the sequential pose fit of both segments and its Gauss–Newton joint
 //!   refinement (`cilia.vision.fits`).
+//! * [`dark_run_centroid`]: the centroid, summed darkness and half-width of the dark run of
+//!   one darkness section across a motion-blurred cilium (`cilia.vision.smear`).
 
 /// `sqrt(x^2 + y^2)` without overflow: the platform's `hypot` with `std` (the C library's, which
 /// NumPy's `np.hypot` calls too: the same bits), the `libm` crate's without (it may differ in
@@ -791,6 +793,75 @@ fn solve2(a: [[f64; 2]; 2], b: [f64; 2]) -> Option<[f64; 2]> {
     Some([(b[0] - a[0][1] * x2) / a[0][0], x2])
 }
 
+/// The dark run of one darkness section (`cilia.vision.smear._run_centroid`): the exposure-
+/// averaged position of a motion-blurred cilium across it (DESIGN.md §8).
+///
+/// `row[j]` is the darkness (0 on the backlight, 1 on the cilium) at `t_j = t0 + j step` \[px\]
+/// along the section. A run is a maximal stretch with `row > level` (NaN is not dark); the run
+/// that holds `predicted` \[px\] is taken, else the one whose middle is nearest to it (the
+/// first of equals). Widened by `margin` samples on each side (the optical blur's tails, not
+/// clipped at 0), it gives `[centroid, mass, half]`: `sum(row t) / sum(row)` \[px\], the summed
+/// darkness `sum(row) step` \[px\] (the cilium's mean chord across the section) and half the
+/// run's extent \[px\]. `[NaN, 0, NaN]` when no sample is dark or the mass is not positive;
+/// `[NaN; 3]` when the widened run passes an end of the row or holds a NaN (it leaves the
+/// section or the image: no centroid to trust).
+pub fn dark_run_centroid(
+    row: &[f64],
+    t0: f64,
+    step: f64,
+    predicted: f64,
+    level: f64,
+    margin: usize,
+) -> [f64; 3] {
+    let n = row.len();
+    let t = |j: usize| t0 + j as f64 * step;
+    // The chosen run [start, stop), and the best distance of a run's middle so far.
+    let mut chosen: Option<(usize, usize)> = None;
+    let mut nearest = f64::INFINITY;
+    let mut j = 0;
+    while j < n {
+        // NaN is never dark: `row[j] > level` is false for it.
+        if row[j].partial_cmp(&level) != Some(core::cmp::Ordering::Greater) {
+            j += 1;
+            continue;
+        }
+        let start = j;
+        while j < n && row[j] > level {
+            j += 1;
+        }
+        let (first, last) = (t(start), t(j - 1));
+        if first <= predicted && predicted <= last {
+            chosen = Some((start, j));
+            break;
+        }
+        let distance = (0.5 * (first + last) - predicted).abs();
+        if distance < nearest {
+            nearest = distance;
+            chosen = Some((start, j));
+        }
+    }
+    let Some((start, stop)) = chosen else {
+        return [f64::NAN, 0.0, f64::NAN];
+    };
+    if start < margin || stop + margin > n {
+        return [f64::NAN; 3];
+    }
+    let (low, high) = (start - margin, stop + margin);
+    let (mut sum, mut moment) = (0.0, 0.0);
+    for (k, value) in row[low..high].iter().enumerate() {
+        if !value.is_finite() {
+            return [f64::NAN; 3];
+        }
+        sum += value;
+        moment += value * t(low + k);
+    }
+    let mass = sum * step;
+    if mass.is_nan() || mass <= 0.0 {
+        return [f64::NAN, 0.0, f64::NAN];
+    }
+    [moment * step / mass, mass, 0.5 * (t(stop - 1) - t(start))]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1045,5 +1116,56 @@ mod tests {
         let (q, _) = fit_two_arcs(&first[..2], &second, l1, true, 2);
         assert!(q[0].is_nan() && q[1].is_nan());
         assert_eq!(solve2([[0.0, 0.0], [0.0, 0.0]], [1.0, 1.0]), None);
+    }
+
+    /// A box of darkness 1 over `[a, b]` px on a section of step 0.5 from -20.
+    fn boxed(a: f64, b: f64, n: usize) -> std::vec::Vec<f64> {
+        (0..n)
+            .map(|j| {
+                let t = -20.0 + 0.5 * j as f64;
+                if (a..=b).contains(&t) {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn dark_run_centroid_of_a_box_is_its_middle_and_width() {
+        let row = boxed(-3.0, 7.0, 81);
+        let [c, mass, half] = dark_run_centroid(&row, -20.0, 0.5, 0.0, 0.04, 8);
+        assert!((c - 2.0).abs() < 1e-12);
+        // 21 samples of 1 at step 0.5.
+        assert!((mass - 10.5).abs() < 1e-12);
+        assert!((half - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dark_run_centroid_takes_the_run_holding_the_prediction() {
+        // A particle at [-15, -12] and the cilium at [1, 5]: the prediction 2 picks the cilium,
+        // a prediction in neither picks the nearer run's middle.
+        let mut row = boxed(1.0, 5.0, 81);
+        for (j, v) in boxed(-15.0, -12.0, 81).iter().enumerate() {
+            row[j] += v;
+        }
+        let [c, ..] = dark_run_centroid(&row, -20.0, 0.5, 2.0, 0.04, 4);
+        assert!((c - 3.0).abs() < 1e-12);
+        let [c, ..] = dark_run_centroid(&row, -20.0, 0.5, -10.0, 0.04, 4);
+        assert!((c + 13.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dark_run_centroid_refuses_a_run_past_the_section_or_over_nan() {
+        let row = boxed(-20.0, -10.0, 81);
+        assert!(dark_run_centroid(&row, -20.0, 0.5, -15.0, 0.04, 2)[0].is_nan());
+        let mut row = boxed(-3.0, 3.0, 81);
+        row[40] = f64::NAN; // a NaN inside splits the run; the widened run holds it
+        assert!(dark_run_centroid(&row, -20.0, 0.5, 0.0, 0.04, 4)
+            .iter()
+            .all(|v| v.is_nan()));
+        let dark = dark_run_centroid(&[0.0; 30], -7.0, 0.5, 0.0, 0.04, 4);
+        assert!(dark[0].is_nan() && dark[1] == 0.0);
     }
 }

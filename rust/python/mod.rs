@@ -83,6 +83,7 @@ fn _cilia(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(vision::vision_otsu_of_values, m)?)?;
     m.add_function(wrap_pyfunction!(vision::vision_fit_backlight, m)?)?;
     m.add_function(wrap_pyfunction!(vision::vision_backlight_threshold, m)?)?;
+    m.add_function(wrap_pyfunction!(vision::vision_dark_run_centroids, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     // Load NumPy's C API now: loaded lazily, a Ctrl-C pending at the first array a call makes

@@ -503,3 +503,65 @@ pub fn vision_backlight_threshold<'py>(
     let result = vision_kernels::backlight_threshold(values, design_data, &mut bright, &mut ratio);
     Ok(result.map(|(c, cut)| (Array1::from_vec(c.to_vec()).into_pyarray(py), cut)))
 }
+
+/// The dark run of each darkness section across a motion-blurred cilium.
+///
+/// See `vision_kernels::dark_run_centroid` (`rust/vision_kernels.rs`).
+///
+/// Parameters
+/// ----------
+/// rows : ndarray, shape (M, T) [-]
+///     Darkness along M sections at ``t_j = t0 + j step``, C-contiguous (NaN off the image).
+/// t0 : float [px]
+///     The sections' first offset.
+/// step : float [px]
+///     Their sample spacing, > 0.
+/// predicted : float [px]
+///     Where each section's run is expected.
+/// level : float [-]
+///     Darkness above which a sample is in a run.
+/// margin : int
+///     Samples the run is widened by on each side.
+///
+/// Returns
+/// -------
+/// ndarray, shape (M, 3)
+///     Per section: centroid [px], summed darkness [px] and half the run's extent [px]
+///     (NaN where there is none; see the kernel).
+///
+/// Raises
+/// ------
+/// ValueError
+///     If ``rows`` is not C-contiguous or ``step`` is not > 0.
+#[pyfunction]
+pub fn vision_dark_run_centroids<'py>(
+    py: Python<'py>,
+    rows: PyReadonlyArray2<'py, f64>,
+    t0: f64,
+    step: f64,
+    predicted: f64,
+    level: f64,
+    margin: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    if !(step > 0.0 && step.is_finite()) {
+        return Err(value_error(format!(
+            "step must be finite and > 0 (px), got {step}"
+        )));
+    }
+    let width = rows.shape()[1];
+    let values = data(&rows, "rows")?;
+    let count = rows.shape()[0];
+    let mut out = Array2::<f64>::zeros((count, 3));
+    if width > 0 {
+        for (row, mut result) in values.chunks_exact(width).zip(out.rows_mut()) {
+            let found = vision_kernels::dark_run_centroid(row, t0, step, predicted, level, margin);
+            for (slot, value) in result.iter_mut().zip(found) {
+                *slot = value;
+            }
+        }
+    } else {
+        out.fill(f64::NAN);
+        out.column_mut(1).fill(0.0);
+    }
+    Ok(out.into_pyarray(py))
+}

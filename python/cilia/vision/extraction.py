@@ -50,14 +50,16 @@ FAILURE_HINTS = {
     "--direction, or calibrate again from a straight frame (--reference-frame)",
     "BORDER": "the cilium reaches the edge of the image or of --roi; widen --roi or the view",
     "NO_TIP": "no tip found; check --tip and --diameter",
-    "LENGTH": "the outline's length is not L1 + L2; check --lengths and --scale (motion blur "
-    "at long exposures also stretches it: shorten the exposure)",
+    "LENGTH": "the outline's length is not L1 + L2, nor is the summed darkness's; check "
+    "--lengths and --scale",
     "FEW_POINTS": "too little centreline per segment; check --lengths",
     "POOR_FIT": "the centreline is far from two arcs (something overlaps the cilium, or it is "
     "not piecewise constant curvature); ExtractionSettings.max_residual sets the tolerance",
     "DECODE_ERROR": "the file is damaged there (frames that could not be decoded) or ends early; "
     "every other row is kept",
     "ERROR": "the measurement raised; the messages follow",
+    "SMEARED": "motion blur that the darkness could not measure (a particle on the smear, or "
+    "the smear leaving the view); shorten the exposure or clear the fluid",
 }
 """For each :class:`FrameFlag`, the likely cause and the option that would fix it (printed by
 :class:`ExtractionSummary` and ``cilia extract``)."""

@@ -43,6 +43,10 @@ class FrameFlag(enum.IntFlag):
     DECODE_ERROR = enum.auto()
     #: The measurement raised (an unforeseen frame or a bug); the message is in the summary.
     ERROR = enum.auto()
+    #: The outline shows a motion blur (longer than the cilium or far from two arcs) that the
+    #: exposure-averaged darkness could not measure (a particle on the smear, the smear
+    #: leaving the view or the window); see :mod:`cilia.vision.smear`.
+    SMEARED = enum.auto()
 
     def names(self) -> str:
         """The flags' names joined by ``|``, as the CSV of :func:`extract` writes them.
@@ -89,4 +93,5 @@ FATAL = (
     | FrameFlag.LENGTH
     | FrameFlag.DECODE_ERROR
     | FrameFlag.ERROR
+    | FrameFlag.SMEARED
 )

@@ -17,6 +17,25 @@ from cilia.vision.flags import FATAL, FrameFlag
 from cilia.vision.region import analysis_region, otsu_level, threshold_surface
 from cilia.vision.segmentation import gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
+from cilia.vision.smear import measure_smeared
+
+# What a motion blur does to the outline measurement: a smeared tip has no edge or a long,
+# ragged one, and the smeared edges have little contrast. A frame flagged so is measured again
+# from its darkness when ExtractionSettings.motion_blur is on (cilia.vision.smear).
+_SMEAR_SIGNS = (
+    FrameFlag.LOW_CONTRAST
+    | FrameFlag.OFF_BASE
+    | FrameFlag.NO_TIP
+    | FrameFlag.LENGTH
+    | FrameFlag.FEW_POINTS
+    | FrameFlag.POOR_FIT
+)
+# A sharp frame's outline length is within a few tenths of a percent of the calibrated one
+# (0.3-0.4 % short on the renders: the pixel steps); beyond this a smear lengthens it.
+_SMEAR_LENGTH = 0.03
+# Nor is its residual to the two arcs more than this fraction of the diameter (0.1-0.2 % on
+# the renders; the default POOR_FIT limit is 5 %).
+_SMEAR_RESIDUAL = 0.015
 
 
 @dataclass(frozen=True)
@@ -45,6 +64,9 @@ class FrameMeasurement:
     outline : ndarray, shape (K, 2) or None [px]
         The cilium's outline used, in the camera image, when geometry was kept; ``None``
         (default) otherwise.
+    smeared : bool
+        Measured from the exposure-averaged darkness of a motion-blurred frame
+        (:mod:`cilia.vision.smear`), the outline having been rejected. Default ``False``.
     """
 
     q: NDArray[np.float64]
@@ -56,6 +78,7 @@ class FrameMeasurement:
     centerline: NDArray[np.float64] | None = None
     arclength: NDArray[np.float64] | None = None
     outline: NDArray[np.float64] | None = None
+    smeared: bool = False
 
     @property
     def ok(self) -> bool:
@@ -174,9 +197,22 @@ def measure_frame(
         if behind[seed_v, seed_u] == 255:
             cv2.floodFill(behind, None, (int(seed_u), int(seed_v)), 128)
             cut = True
+    support = None
     if cut:
         # The filled component (128) out of the mask, with OpenCV's vector code.
-        cv2.subtract(mask, cv2.inRange(behind, 128, 128), dst=mask)
+        support = cv2.inRange(behind, 128, 128)
+        cv2.subtract(mask, support, dst=mask)
+
+    def rejected(flags: FrameFlag) -> FrameMeasurement:
+        """The frame's failure, or its measurement from the motion blur's darkness."""
+        if settings.motion_blur and flags & _SMEAR_SIGNS:
+            smeared = _smeared_measurement(
+                gray, offset, region, calibration, settings, margin, support, keep_geometry
+            )
+            if smeared is not None:
+                return smeared
+        return failed_measurement(flags, level)
+
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cilium = _contour_at(contours, region.probe, 0.5 * calibration.diameter * calibration.scale)
     if cilium is None:
@@ -196,7 +232,7 @@ def measure_frame(
         raw - crop_offset, crop, level, settings, local=settings.edge_level == "local"
     )
     if contrast < settings.min_contrast:
-        return failed_measurement(FrameFlag.LOW_CONTRAST, level)
+        return rejected(FrameFlag.LOW_CONTRAST)
     # From here on, rectified pixels (the camera's perspective removed; the identity without a
     # homography): lengths and turning angles along the outline are the cilium's.
     outline = calibration.rectify(outline + crop_offset + offset)
@@ -216,16 +252,16 @@ def measure_frame(
     behind = (above_face < margin) & (np.abs(model[:, 0]) <= holder + margin)
     index = longest_run_indices(~behind)
     if index is None:
-        return failed_measurement(FrameFlag.OFF_BASE, level)
+        return rejected(FrameFlag.OFF_BASE)
     chain = outline[index]
     if chain.shape[0] < 16:
-        return failed_measurement(FrameFlag.OFF_BASE, level)
+        return rejected(FrameFlag.OFF_BASE)
     # Both ends of the chain must sit at the base, one on each side of it.
     ends = model[index[[0, -1]]]
     near = np.abs(above_face[index[[0, -1]]]) < margin + 4.0 / scale + 0.25 * calibration.diameter
     sides = np.abs(np.abs(ends[:, 0]) - 0.5 * calibration.diameter) < 0.35 * calibration.diameter
     if not (near.all() and sides.all() and ends[0, 0] * ends[1, 0] < 0):
-        return failed_measurement(FrameFlag.OFF_BASE, level)
+        return rejected(FrameFlag.OFF_BASE)
     if touches[index].any():
         return failed_measurement(FrameFlag.BORDER, level)
 
@@ -242,14 +278,14 @@ def measure_frame(
     window = math.pi * radius_px
     grid = np.arange(window / 2.0, total - window / 2.0, 1.0)
     if grid.size < 3:
-        return failed_measurement(FrameFlag.NO_TIP, level)
+        return rejected(FrameFlag.NO_TIP)
     turning = orientation * (
         np.interp(grid + window / 2.0, chain_length, heading)
         - np.interp(grid - window / 2.0, chain_length, heading)
     )
     peak = float(turning.max())
     if peak < 0.6 * math.pi:
-        return failed_measurement(FrameFlag.NO_TIP, level)
+        return rejected(FrameFlag.NO_TIP)
     # Centre of the top of the peak (a flat tip gives a plateau): the run of near-peak values
     # around the maximum.
     top = turning >= peak - 0.05 * math.pi
@@ -299,6 +335,23 @@ def measure_frame(
         )
         if not np.all(np.isfinite(q)) or np.any(rms > limit):
             flags |= FrameFlag.POOR_FIT
+    if settings.motion_blur and not flags & FrameFlag.BORDER:
+        # Within the tolerances but longer, shorter or more ragged than a sharp frame's
+        # outline ever is: a smeared tip (the outline runs around the part of the smear that is
+        # darker than the threshold). The darkness measures it; when it cannot (a particle on
+        # the smear, the smear leaving the analysed window), the frame is flagged rather than
+        # trusted.
+        smeared_outline = abs(length_ratio - 1.0) > _SMEAR_LENGTH or bool(
+            np.any(rms > _SMEAR_RESIDUAL * calibration.diameter)
+        )
+        if flags & _SMEAR_SIGNS or smeared_outline:
+            smeared = _smeared_measurement(
+                gray, offset, region, calibration, settings, margin, support, keep_geometry
+            )
+            if smeared is not None:
+                return smeared
+            if smeared_outline:
+                flags |= FrameFlag.SMEARED
     if flags & (FATAL | FrameFlag.FEW_POINTS | FrameFlag.POOR_FIT):
         q[:] = math.nan
     return FrameMeasurement(
@@ -311,4 +364,37 @@ def measure_frame(
         centerline=calibration.unrectify(centre) if keep_geometry else None,
         arclength=s if keep_geometry else None,
         outline=calibration.unrectify(chain) if keep_geometry else None,
+    )
+
+
+def _smeared_measurement(
+    gray: NDArray[np.uint8],
+    offset: NDArray[np.float64],
+    region,
+    calibration: Calibration,
+    settings: ExtractionSettings,
+    margin: float,
+    support: NDArray[np.uint8] | None,
+    keep_geometry: bool,
+) -> FrameMeasurement | None:
+    """The frame measured from its darkness (:func:`cilia.vision.smear.measure_smeared`), or
+    ``None`` when that finds no cilium or one that fails its own checks (so that the outline's
+    flags stand)."""
+    tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
+    result = measure_smeared(
+        gray, offset, region, calibration, settings, margin, tip_margin, support
+    )
+    if result is None:
+        return None
+    return FrameMeasurement(
+        q=result.q,
+        rms=result.rms,
+        points=result.points,
+        length_ratio=result.length_ratio,
+        flags=FrameFlag.OK,
+        threshold=math.nan,
+        centerline=calibration.to_image(result.centreline.xy) if keep_geometry else None,
+        arclength=result.centreline.s if keep_geometry else None,
+        outline=calibration.to_image(result.outline) if keep_geometry else None,
+        smeared=True,
     )

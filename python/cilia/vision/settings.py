@@ -58,6 +58,11 @@ class ExtractionSettings:
         :func:`cilia.vision.region.threshold_surface`); ``"even"``: one Otsu threshold per
         frame. Both are computed in front of the base face only. Ignored when ``threshold`` is
         given.
+    motion_blur : bool
+        Measure a frame whose outline shows a motion blur (a smeared tip: the outline's length
+        or its fit off, no tip, little edge contrast) from its exposure-averaged darkness
+        instead (:mod:`cilia.vision.smear`; default). ``False``: such a frame keeps the
+        outline's flags, or its measurement when those are within the tolerances.
     """
 
     threshold: int | None = None
@@ -74,6 +79,7 @@ class ExtractionSettings:
     joint: bool = True
     edge_level: str = "local"
     illumination: str = "uneven"
+    motion_blur: bool = True
 
     def __post_init__(self) -> None:
         if self.threshold is not None and (
@@ -96,6 +102,8 @@ class ExtractionSettings:
             raise ValueError(f"edge_level must be 'local' or 'global', got {self.edge_level!r}")
         if self.illumination not in ("uneven", "even"):
             raise ValueError(f"illumination must be 'uneven' or 'even', got {self.illumination!r}")
+        if not isinstance(self.motion_blur, bool):
+            raise ValueError(f"motion_blur must be True or False, got {self.motion_blur!r}")
         if self.method not in ("pose", "hyper"):
             raise ValueError(f"method must be 'pose' or 'hyper', got {self.method!r}")
         for name in ("tip_margin", "max_residual"):
