@@ -97,6 +97,13 @@ ThresholdOption = Annotated[
         "following the backlight."
     ),
 ]
+MotionBlurOption = Annotated[
+    bool,
+    typer.Option(
+        help="Measure a motion-blurred frame (a long exposure of a fast beat) from its "
+        "exposure-averaged darkness when its outline is smeared; --no-motion-blur flags it."
+    ),
+]
 MethodOption = Annotated[
     Method,
     typer.Option(help="pose: curvature with the base pose known; hyper: free circle fit."),
@@ -211,6 +218,7 @@ def extract(
     tip: TipOption = Tip.round,
     threshold: ThresholdOption = None,
     method: MethodOption = Method.pose,
+    motion_blur: MotionBlurOption = True,
     reference_frame: ReferenceFrameOption = 0,
     refine: Annotated[
         bool,
@@ -237,7 +245,9 @@ def extract(
     base_uv, box, segment_lengths = _calibration_hints(
         scale, base, direction, roi, lengths, diameter, threshold, reference_frame
     )
-    settings = video.ExtractionSettings(threshold=threshold, method=method.value)
+    settings = video.ExtractionSettings(
+        threshold=threshold, method=method.value, motion_blur=motion_blur
+    )
     calibration = _given_calibration(
         scale, base_uv, direction, segment_lengths, diameter, mirror, tip, box
     )
@@ -359,6 +369,13 @@ def render(
     blur: Annotated[
         float, typer.Option(help="Optical blur standard deviation in pixels (>= 0).")
     ] = 1.0,
+    exposure: Annotated[
+        float,
+        typer.Option(
+            help="Exposure time in seconds, in [0, 1 / --fps]: each frame integrates the "
+            "motion over it (motion blur; the built-in trajectory only). 0: instantaneous."
+        ),
+    ] = 0.0,
     audio: Annotated[
         Audio, typer.Option(help="Valve clicks: none, a WAV beside the video, or muxed into it.")
     ] = Audio.wav,
@@ -382,6 +399,17 @@ def render(
         raise typer.BadParameter(f"must be >= 0 (grey levels), got {noise!r}", param_hint="--noise")
     if not (math.isfinite(blur) and blur >= 0.0):
         raise typer.BadParameter(f"must be >= 0 (px), got {blur!r}", param_hint="--blur")
+    if not (math.isfinite(exposure) and 0.0 <= exposure <= (1.0 + 1e-9) / fps):
+        raise typer.BadParameter(
+            f"must be in [0, 1 / --fps] = [0, {1.0 / fps:.6g}] (s), got {exposure!r}",
+            param_hint="--exposure",
+        )
+    if exposure > 0.0 and csv_path is not None:
+        raise typer.BadParameter(
+            "motion blur needs the curvatures between frames: use the built-in trajectory "
+            "(no --csv) or --exposure 0",
+            param_hint="--exposure",
+        )
     dims = _numbers(size, 2, "--size", "WIDTHxHEIGHT in pixels, e.g. 640x480")
     assert dims is not None
     if any(v != int(v) or v < 16 for v in dims):
@@ -404,7 +432,11 @@ def render(
             )
         times = np.arange(count) / fps
         sign = -1.0 if negative else 1.0
-        q = rendering.realistic_trajectory(times, schedule, bending=(sign * 1.92, sign * 1.92))
+
+        def trajectory(at: np.ndarray) -> np.ndarray:
+            return rendering.realistic_trajectory(at, schedule, bending=(sign * 1.92, sign * 1.92))
+
+        q = trajectory(times)
     try:
         scene = rendering.Scene(
             size=(int(dims[0]), int(dims[1])),
@@ -416,7 +448,16 @@ def render(
             blur=blur,
         )
         result = rendering.render_video(
-            output, q, fps=fps, scene=scene, schedule=schedule, audio=audio.value, seed=seed
+            output,
+            q,
+            fps=fps,
+            scene=scene,
+            schedule=schedule,
+            audio=audio.value,
+            seed=seed,
+            exposure=exposure,
+            trajectory=trajectory if exposure > 0.0 else None,
+            subframes=16,
         )
     except ValueError as error:
         raise typer.BadParameter(str(error), param_hint="OUTPUT") from error
@@ -689,6 +730,7 @@ def track_video(
     tip: TipOption = Tip.round,
     threshold: ThresholdOption = None,
     method: MethodOption = Method.pose,
+    motion_blur: MotionBlurOption = True,
     reference_frame: ReferenceFrameOption = 0,
     refine: Annotated[
         bool,
@@ -730,7 +772,9 @@ def track_video(
     base_uv, box, segment_lengths = _calibration_hints(
         scale, base, direction, roi, lengths, diameter, threshold, reference_frame
     )
-    settings = video.ExtractionSettings(threshold=threshold, method=method.value)
+    settings = video.ExtractionSettings(
+        threshold=threshold, method=method.value, motion_blur=motion_blur
+    )
     hint = "VIDEO" if video_path is not None else "--camera"
     capture = None
     if camera is not None:

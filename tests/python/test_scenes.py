@@ -294,32 +294,75 @@ def test_target_and_ruler_errors():
         video.scale_from_points((1.0, 1.0), (1.0, 1.0), 1e-3)
 
 
-def test_a_full_frame_exposure_flags_only_the_frames_smeared_beyond_a_diameter(tmp_path):
-    # 1 cycle/s with a 40-ms exposure (the whole frame period at 25 fps): during the fast rise
-    # and fall the tip moves by up to 4 diameters while the shutter is open, and the silhouette
-    # is a fan with no one shape in it. Those frames must be flagged, not mismeasured; every
-    # frame smeared by less than 1.5 diameters is measured, within 1% RMS.
+FULL_EXPOSURE_SCENES = {
+    "holder (the shipped scene)": (render.Scene(), 1.92),
+    "dark substrate, tilted face": (
+        render.Scene(holder=None, substrate=20.0, substrate_tilt=4.0),
+        1.2,
+    ),
+    "strong vignette, gradient and drifting light": (
+        render.Scene(vignette=0.6, gradient=0.3, drift=0.3, drift_period=2.0),
+        1.92,
+    ),
+    "camera tilted 8 degrees (known homography)": (
+        render.Scene(homography=render.perspective(8.0, "u")),
+        1.92,
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(FULL_EXPOSURE_SCENES))
+def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
+    # 1 cycle/s with the shutter open for the whole 40-ms frame period at 25 fps: during the
+    # fast rise and fall the tip sweeps up to three diameters while it is open. The outline
+    # rejects those frames; their exposure-averaged darkness measures them (cilia.vision.smear).
+    # Truth: the curvature at mid-exposure; the exposure mean differs by up to 1.2% of the
+    # range (q'' T^2 / 24), inside the 1% RMS.
+    scene, bending = FULL_EXPOSURE_SCENES[name]
+    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
+
+    def curvatures(times):
+        return render.realistic_trajectory(times, schedule, bending=(bending, bending))
+
+    truth = curvatures(np.arange(50) / FPS)
+    rendered = render.render_video(
+        tmp_path / "smeared.mkv",
+        truth,
+        scene=scene,
+        fps=FPS,
+        exposure=0.04,
+        trajectory=curvatures,
+        subframes=16,
+    )
+    result = video.extract(rendered.path, None, rendered.calibration)
+    fraction, rms = score(result.q, truth)
+    assert fraction >= 0.99, f"{name}: {fraction:.1%} measured\n{result.summary}"
+    assert np.all(rms <= 0.01), f"{name}: RMS error {rms} of the range"
+    assert result.summary.smeared >= 8  # the fast frames, from their darkness
+
+
+def test_a_full_exposure_with_particles_is_flagged_where_they_touch_the_smear(tmp_path):
+    # Particles drifting across a smear add their darkness to it: those frames are flagged
+    # (their summed darkness is too long), the others measured; none is mismeasured.
     schedule = cilia.Trapezoid(period=1.0, delay=0.37)
 
     def curvatures(times):
         return render.realistic_trajectory(times, schedule)
 
-    times = np.arange(40) / FPS
-    truth = curvatures(times)
+    truth = curvatures(np.arange(50) / FPS)
     rendered = render.render_video(
-        tmp_path / "smeared.mkv", truth, fps=FPS, exposure=0.04, trajectory=curvatures
+        tmp_path / "particles.mkv",
+        truth,
+        scene=render.Scene(particles=40),
+        fps=FPS,
+        exposure=0.04,
+        trajectory=curvatures,
+        subframes=16,
     )
     result = video.extract(rendered.path, None, rendered.calibration)
-
-    def tips(q):
-        return np.array([pcc.backbone(row, LENGTHS, 2)[1][-1] for row in q])
-
-    smear = np.hypot(
-        *(tips(curvatures(times + 0.02)) - tips(curvatures(np.maximum(times - 0.02, 0.0)))).T
-    )
-    slow = smear < 1.5 * 1e-3
-    assert slow.sum() >= 20
-    assert result.ok[slow].all()
-    assert np.all(np.isnan(result.q[~result.ok]))
-    _, rms = score(result.q, truth)
+    fraction, rms = score(result.q, truth)
+    # Measured: 92% of the frames, RMS 0.26% / 0.46%.
+    assert fraction >= 0.85
     assert np.all(rms <= 0.01)
+    ok = result.ok
+    assert np.all(np.abs(result.q[ok] - truth[ok]) < 0.03 * np.ptp(truth, axis=0))

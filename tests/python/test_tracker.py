@@ -120,6 +120,35 @@ def test_default_settings_agree_with_the_full_frame_within_the_stated_tolerance(
     assert tracker.stats.windowed >= 0.9 * FRAMES
 
 
+def test_a_full_exposure_clip_is_tracked_as_the_full_frame_measures_it(tmp_path):
+    # 1 cycle/s, shutter open for the whole frame period: the smeared frames reach past the
+    # last frame's window, so the windowed measurement flags them (SMEARED, or the outline's
+    # flags) and the tracker measures them on the full frame, from their darkness.
+    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
+
+    def curvatures(times):
+        return render.realistic_trajectory(times, schedule)
+
+    truth = curvatures(np.arange(50) / FPS)
+    rendered = render.render_video(
+        tmp_path / "smeared.mkv", truth, fps=FPS, exposure=0.04, trajectory=curvatures, subframes=16
+    )
+    reader = VideoFrames(rendered.path)
+    try:
+        frames = [(stamp, image.copy()) for _, stamp, image in reader]
+    finally:
+        reader.close()
+    tracker = Tracker(rendered.calibration)
+    tracked = [tracker.update(image, stamp) for stamp, image in frames]
+    q = np.array([frame.q for frame in tracked])
+    full = np.array([video.measure_frame(image, rendered.calibration).q for _, image in frames])
+    spread = np.ptp(truth, axis=0)
+    assert np.all(np.isfinite(q))
+    assert sum(frame.measurement.smeared for frame in tracked) >= 8
+    assert np.all(np.sqrt(np.mean((q - truth) ** 2, axis=0)) / spread < 0.01)
+    assert np.all(np.sqrt(np.mean((q - full) ** 2, axis=0)) / spread < 0.003)
+
+
 def test_refresh_and_statistics_stay_bounded(clip, decoded):
     tracker = Tracker(clip.calibration, EXACT["fixed threshold"], refresh_every=4, history=16)
     results = [tracker.update(image, stamp) for _, stamp, image in decoded[:40]]

@@ -41,7 +41,8 @@ from a chessboard or a ruler), :mod:`~cilia.vision.backlight` (the backlight as 
 the cilium can be: no hand-drawn ROI, substrates and holders of any width cut away),
 :mod:`~cilia.vision.segmentation` (dark pixels, sub-pixel outline),
 :mod:`~cilia.vision.centerline` (edge pairing), :mod:`~cilia.vision.fits` (the arc fits),
-:mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.refine` (the base pose refined
+:mod:`~cilia.vision.measurement` (one frame), :mod:`~cilia.vision.smear` (a motion-blurred
+frame, from its exposure-averaged darkness), :mod:`~cilia.vision.refine` (the base pose refined
 across frames), :mod:`~cilia.vision.reader` (video files), :mod:`~cilia.vision.extraction` (the
 run over a video) and :mod:`~cilia.vision.tracker` (the live tracker). :mod:`cilia.video`
 re-exports the same public names.

@@ -96,6 +96,10 @@ class ExtractionSummary:
     refinement : BaseRefinement or None, optional
         The base pose refined before the run, if it was (:func:`extract` with ``refine``).
         Default ``None``.
+    smeared : int, optional
+        Measured rows of motion-blurred frames, measured from their darkness
+        (:attr:`FrameMeasurement.smeared`; counted during a run, 0 for a summary read back
+        from a CSV). Default 0.
     """
 
     frames: int = 0
@@ -108,6 +112,7 @@ class ExtractionSummary:
     interrupted: bool = False
     errors: list[str] = field(default_factory=list)
     refinement: BaseRefinement | None = None
+    smeared: int = 0
 
     @property
     def failed(self) -> int:
@@ -127,6 +132,11 @@ class ExtractionSummary:
 
     def __str__(self) -> str:
         lines = [f"{self.measured}/{self.frames} frames measured, {self.failed} failed"]
+        if self.smeared:
+            lines.append(
+                f"  {self.smeared} of them motion-blurred, measured from their darkness "
+                "(cilia.vision.smear)"
+            )
         for name, count in sorted(self.failures.items()):
             share = count / self.frames if self.frames else 0.0
             hint = FAILURE_HINTS.get(name)
@@ -355,6 +365,7 @@ def _run(
             summary.frames += 1
             if measurement.ok:
                 summary.measured += 1
+                summary.smeared += int(measurement.smeared)
             for flag in FrameFlag:
                 if flag and flag in measurement.flags:
                     summary.failures[flag.name] = summary.failures.get(flag.name, 0) + 1
