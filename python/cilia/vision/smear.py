@@ -11,19 +11,25 @@ fraction is read back per pixel, and two of its integrals survive any motion:
 * the darkness centroids along the cilium are therefore the exposure-averaged centreline, to
   first order in the motion the centreline at mid-exposure, and the two-arc fit
   (:func:`cilia.vision.fits.fit_segments`) of them is the mid-exposure ``q`` up to the
-  curvature's second derivative times the exposure squared (0.3-0.4 % of the range at
-  1 cycle/s with a 40-ms exposure; the edge measurement cannot do better: its smeared tip has
-  no edge to find).
+  curvature's second derivative times the exposure squared, ``q'' T^2 / 24`` (up to 1.2 % of
+  the range at 1 cycle/s with a 40-ms exposure, 0.3-0.6 % RMS over a beat; the outline cannot
+  do better: a smeared tip has no one edge to find);
+* the darkness summed over the whole cilium is its silhouette's area, whatever the motion:
+  the length check of a smeared frame.
 
 The outline measurement (:mod:`cilia.vision.measurement`) is the sharp, fast one; this one runs
-only on a frame it rejected for what a smear does (an outline longer or shorter than the
+only on a frame whose outline shows what a smear does (an outline longer or shorter than the
 cilium, a fit far from two arcs, a smeared edge of low contrast, no tip).
 
-The centreline is found by marching from the base: each step predicts the next point along
-the current heading, samples the darkness along the normal there, and moves the point to the
-centroid of the dark run it falls in (a particle or a second object is another run). Two
-passes then re-sample the profiles along the normals of the fitted arcs, which removes the
-march's lag on a curving path.
+The backlight is refitted for it: a cubic surface on the samples nothing darkens, since the
+threshold's quadratic counts faintly darkened samples as light, and a smear is mostly such
+pixels. The centreline is found by marching from the base: each step predicts the next point
+along the current heading, samples the darkness along the normal there, and moves the point
+to the centroid of the dark run it falls in (a particle or a second object is another run; a
+section holding more than one cilium's darkness is stepped over). Two passes then re-sample
+the sections along the normals of the fitted arcs, which removes the march's lag on a curving
+path. The march stops half a diameter short of the tip, where the sections cross the fan of
+the smeared tip ends.
 """
 
 from __future__ import annotations
