@@ -17,7 +17,7 @@ from cilia.vision.flags import FATAL, FrameFlag
 from cilia.vision.region import analysis_region, otsu_level, threshold_surface
 from cilia.vision.segmentation import gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
-from cilia.vision.smear import measure_smeared
+from cilia.vision.smear import measure_smeared, smear_fraction
 
 # What a motion blur does to the outline measurement: a smeared tip has no edge or a long,
 # ragged one, and the smeared edges have little contrast. A frame flagged so is measured again
@@ -36,6 +36,10 @@ _SMEAR_LENGTH = 0.03
 # Nor is its residual to the two arcs more than this fraction of the diameter (0.1-0.2 % on
 # the renders; the default POOR_FIT limit is 5 %).
 _SMEAR_RESIDUAL = 0.015
+# And the fraction of the ring just outside it that is partly dark (cilia.vision.smear.
+# smear_fraction): at most 0.01 on the sharp renders (0.05 beside a mid-grey substrate), about
+# 0.2 on a smeared frame.
+_SMEAR_RING = 0.08
 
 
 @dataclass(frozen=True)
@@ -337,13 +341,16 @@ def measure_frame(
             flags |= FrameFlag.POOR_FIT
     if settings.motion_blur and not flags & FrameFlag.BORDER:
         # Within the tolerances but longer, shorter or more ragged than a sharp frame's
-        # outline ever is: a smeared tip (the outline runs around the part of the smear that is
-        # darker than the threshold). The darkness measures it; when it cannot (a particle on
-        # the smear, the smear leaving the analysed window), the frame is flagged rather than
-        # trusted.
-        smeared_outline = abs(length_ratio - 1.0) > _SMEAR_LENGTH or bool(
-            np.any(rms > _SMEAR_RESIDUAL * calibration.diameter)
-        )
+        # outline ever is, with the light just outside it dimmed: a smeared tip (the outline
+        # runs around the part of the smear that is darker than the threshold). A particle on
+        # the outline or a cilium that is not quite two arcs also lengthens or roughens it, but
+        # leaves the light beside it alone: its outline stands. The darkness measures a smear;
+        # when it cannot (a particle on the smear, the smear leaving the analysed window), the
+        # frame is flagged rather than trusted.
+        smeared_outline = (
+            abs(length_ratio - 1.0) > _SMEAR_LENGTH
+            or bool(np.any(rms > _SMEAR_RESIDUAL * calibration.diameter))
+        ) and smear_fraction(crop, raw - crop_offset, level) > _SMEAR_RING
         if flags & _SMEAR_SIGNS or smeared_outline:
             smeared = _smeared_measurement(
                 gray, offset, region, calibration, settings, margin, support, keep_geometry

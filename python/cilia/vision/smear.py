@@ -66,12 +66,14 @@ _BACKLIGHT_TOLERANCES = (0.15, 0.06, 0.03, 0.02, 0.02)
 # longest run of sections outside it that the march steps over, in diameters.
 _WIDTH_RANGE = (0.5, 1.3)
 _MAX_GAP = 1.0
+# The ring outside an outline (px) where a smear's partial darkness is looked for.
+_RING = (4, 9)
 # Grey levels at or above which a pixel is taken as saturated.
 _SATURATED = 254.0
 # Refinement passes along the fitted arcs' normals after the march.
 _PASSES = 2
-# Centroids the march's heading is fitted to (24 px of cilium).
-_HEADING_POINTS = 6
+# Centroids the march's heading is fitted to (16 px of cilium).
+_HEADING_POINTS = 5
 
 
 class _Profiles:
@@ -184,6 +186,35 @@ class SmearedFit:
     length_ratio: float
     centreline: SmearedCentreline
     outline: NDArray[np.float64]
+
+
+def _disc(radius: int) -> NDArray[np.uint8]:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def smear_fraction(crop: NDArray[np.uint8], outline: NDArray[np.float64], level: float) -> float:
+    """How much of the backlight just outside an outline is dimmed: the fraction of the ring
+    ``_RING[0]``-``_RING[1]`` px outside it that is darker than 30% of the way from the ring's
+    median to the cilium's grey but not as dark as the threshold ``level`` (half way).
+
+    A sharp cilium's blurred edge is within 3 px of its outline, so the ring is backlight
+    (and a particle that touches it a few percent of it); a smear is a wide band of partial
+    darkness beside the dark core the threshold outlines. ``crop`` is the grey image the
+    outline's pixel coordinates ``(u, v)`` refer to.
+    """
+    inner = np.zeros(crop.shape[:2], dtype=np.uint8)
+    cv2.fillPoly(inner, [np.rint(outline).astype(np.int32).reshape(-1, 1, 2)], 1)
+    near = cv2.dilate(inner, _disc(_RING[0]))
+    far = cv2.dilate(inner, _disc(_RING[1]))
+    ring = crop[(far > 0) & (near == 0)]
+    # What is darker than the threshold there is another dark object's core (the holder, a
+    # particle), not a smear's partial darkness.
+    ring = ring[ring > level]
+    if ring.size < 50:
+        return 0.0
+    light = float(np.median(ring))
+    dim = light - 0.6 * (light - level)
+    return float(np.count_nonzero(ring < dim)) / ring.size
 
 
 def _cubic_terms(u: NDArray, v: NDArray, box: tuple[int, int, int, int]) -> NDArray:
@@ -370,12 +401,12 @@ def smeared_centreline(
             point = point + (centroid / scale) * normal[0]
             points[k], widths[k] = point, mass / scale
             last = k
-            # Heading from a quadratic through the last _HEADING_POINTS centroids: one
-            # centroid's jitter over a short chord would swing the next section.
+            # Heading from a line through the last _HEADING_POINTS centroids: one centroid's
+            # jitter over a short chord would swing the next section.
             recent = points[max(k + 1 - _HEADING_POINTS, 0) : k + 1]
             recent = recent[np.isfinite(recent[:, 0])]
             if recent.shape[0] >= 3:
-                heading = _end_heading(recent)
+                heading = _heading(recent)
             reach = max(diameter, 1.5 * half + _RUN_MARGIN + 2.0)
             widest = max(widest, reach)
         else:
@@ -395,20 +426,25 @@ def smeared_centreline(
 
 
 @lru_cache(maxsize=16)
-def _end_slope_weights(n: int) -> NDArray[np.float64]:
-    """Weights ``w`` with ``w @ points`` the slope, at the last of ``n`` equally spaced points,
-    of their least-squares quadratic (a Savitzky-Golay derivative filter)."""
-    sigma = np.arange(n, dtype=float) - (n - 1)
-    design = np.stack([np.ones(n), sigma, sigma * sigma], axis=1)
-    weights = np.linalg.pinv(design)[1]
+def _slope_weights(n: int) -> NDArray[np.float64]:
+    """Weights ``w`` with ``w @ points`` the slope of the least-squares line through ``n``
+    equally spaced points (per spacing)."""
+    sigma = np.arange(n, dtype=float) - 0.5 * (n - 1)
+    weights = sigma / float(sigma @ sigma)
     weights.setflags(write=False)
     return weights
 
 
-def _end_heading(points: NDArray[np.float64]) -> float:
-    """Tangent angle (rad, from +y toward +x) at the last of ``points`` (equally spaced along
-    the cilium, at least 3) of a least-squares quadratic through them."""
-    velocity = _end_slope_weights(points.shape[0]) @ points
+def _heading(points: NDArray[np.float64]) -> float:
+    """Tangent angle (rad, from +y toward +x) of the least-squares line through ``points``
+    (equally spaced along the cilium, at least 2).
+
+    A line, not a quadratic: a quadratic's slope at its last point amplifies the centroids'
+    jitter, and the march then zig-zags and runs off along a wide smear. A line through the
+    last 16 px lags a curving cilium by a few degrees, which tilts the next section a little
+    and moves its centroid not at all; the passes along the fitted arcs' normals follow.
+    """
+    velocity = _slope_weights(points.shape[0]) @ points
     return math.atan2(float(velocity[0]), float(velocity[1]))
 
 
