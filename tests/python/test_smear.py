@@ -315,3 +315,36 @@ def test_the_commands_render_and_measure_a_full_exposure(tmp_path):
         result = runner.invoke(cli_video.app, ["render", str(tmp_path / "x.mkv"), *bad])
         assert result.exit_code == 2
         assert "--exposure" in result.output
+
+
+def test_a_smear_is_told_by_the_dimmed_light_beside_the_outline():
+    # The ring just outside a sharp outline is backlight (a particle's core there is darker
+    # than the threshold and not counted); beside a smear it is partly dark.
+    from cilia.vision.region import threshold_surface
+    from cilia.vision.segmentation import smoothed_crop
+
+    scene = render.Scene()
+    calibration = scene.calibration()
+    rng = np.random.default_rng(8)
+    sharp = scene.image(curvatures(np.array([11 / FPS]))[0], rng)
+    touched = sharp.copy()
+    side = calibration.to_image(np.array([0.6e-3, 2.0e-3])).astype(int)
+    cv2.circle(touched, (int(side[0]), int(side[1])), 7, 40, -1)  # a particle on its edge
+    smeared = exposure_frame(scene, 11, 0.04, rng)
+
+    def fraction(image):
+        gray, _, region, _ = crop(image, calibration)
+        surface, level = threshold_surface(gray, region)
+        mask = cv2.compare(gray, surface, cv2.CMP_LE)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        raw = max(contours, key=cv2.contourArea)[:, 0, :].astype(float)
+        smooth, shift = smoothed_crop(gray, raw, ExtractionSettings())
+        return smear.smear_fraction(smooth, raw - shift, level)
+
+    assert fraction(sharp) < 0.02
+    assert fraction(touched) < 0.02
+    assert fraction(smeared) > 0.1
+    # The touched outline is longer and rougher than a sharp one, but it stands.
+    result = measure_frame(touched, calibration)
+    assert result.ok
+    assert not result.smeared
