@@ -361,7 +361,7 @@ def test_a_full_exposure_with_particles_is_flagged_where_they_touch_the_smear(tm
     )
     result = video.extract(rendered.path, None, rendered.calibration)
     fraction, rms = score(result.q, truth)
-    # Measured: 92% of the frames, RMS 0.26% / 0.46%.
+    # Measured: 92-97.5% of the frames (50 and 200 of them), RMS 0.3% / 0.5%.
     assert fraction >= 0.85
     assert np.all(rms <= 0.01)
     ok = result.ok
