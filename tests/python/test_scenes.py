@@ -308,6 +308,11 @@ FULL_EXPOSURE_SCENES = {
         render.Scene(homography=render.perspective(8.0, "u")),
         1.92,
     ),
+    # Other cilia: the fan of a flat tip or of a thinner cilium (five diameters of sweep) is
+    # where the march's last sections run off (cilia.vision.smear trims them).
+    "a flat tip": (render.Scene(tip="flat"), 1.92),
+    "a 0.6-mm cilium": (render.Scene(diameter=0.6e-3), 1.92),
+    "mirrored on screen": (render.Scene(mirror=True), 1.92),
 }
 
 

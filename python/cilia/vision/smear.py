@@ -66,6 +66,13 @@ _BACKLIGHT_TOLERANCES = (0.15, 0.06, 0.03, 0.02, 0.02)
 # longest run of sections outside it that the march steps over, in diameters.
 _WIDTH_RANGE = (0.5, 1.3)
 _MAX_GAP = 1.0
+# The largest centroid offset (diameters) from the march's prediction: a 4-px step along a
+# line through the last 16 px is off a cilium bent to a radius of one diameter by a pixel.
+_MAX_STEP_OFFSET = 0.25
+# In the passes, the sections nearest the tip whose centroids are further from the fitted arcs
+# than this many times the sections' median distance (and than a pixel) are left out: the fan
+# at the smeared tip.
+_OUTLIER_FACTOR = 6.0
 # The ring outside an outline (px) where a smear's partial darkness is looked for.
 _RING = (4, 9)
 # Grey levels at or above which a pixel is taken as saturated.
@@ -394,8 +401,10 @@ def smeared_centreline(
         normal = np.array([[math.cos(heading), -math.sin(heading)]])
         t0, row = profiles.sample(point[None, :], normal, reach)
         centroid, mass, half = _run_centroids(t0, row)[0]
-        if math.isfinite(centroid) and _WIDTH_RANGE[0] * diameter <= mass <= (
-            _WIDTH_RANGE[1] * diameter
+        if (
+            math.isfinite(centroid)
+            and _WIDTH_RANGE[0] * diameter <= mass <= _WIDTH_RANGE[1] * diameter
+            and abs(centroid) <= _MAX_STEP_OFFSET * diameter
         ):
             gap = 0
             point = point + (centroid / scale) * normal[0]
@@ -411,8 +420,9 @@ def smeared_centreline(
             widest = max(widest, reach)
         else:
             # A section that holds more than one cilium's darkness (a particle touching the
-            # smear) or none: skipped, the march goes on along its heading for up to
-            # _MAX_GAP diameters.
+            # smear) or none, or whose centroid is far off the prediction (the section ran
+            # along a fan of smeared tip ends): skipped, the march goes on along its heading
+            # for up to _MAX_GAP diameters.
             gap += 1
             if gap * _MARCH_STEP > _MAX_GAP * diameter or last < 0:
                 break
@@ -552,20 +562,69 @@ def measure_smeared(
     q, rms, counts = fit_segments(line.xy, line.s, lengths, settings, tip_margin=tip_margin)
     if not np.all(np.isfinite(q)):
         return None
+    limit = 0.05 * calibration.diameter if settings.max_residual is None else settings.max_residual
+    # All sections first; when the arcs are then far from them, again without the fan's
+    # sections at the tip (a thin cilium's or a flat tip's fan can run the last sections off).
+    for trim in (False, True):
+        refined = _refine(q, line, calibration, settings, margin, tip_margin, trim)
+        if refined is None:
+            continue
+        fit_q, rms, counts, fitted, outline = refined
+        if min(counts) < settings.min_points or np.any(rms > limit):
+            continue
+        body = fitted.width[fitted.s <= fitted.length - calibration.diameter]
+        if body.size == 0 or abs(float(np.median(body)) / calibration.diameter - 1.0) > 0.15:
+            return None
+        return SmearedFit(fit_q, rms, counts, length_ratio, fitted, outline)
+    return None
+
+
+def _refine(
+    q: NDArray[np.float64],
+    line: SmearedCentreline,
+    calibration: Calibration,
+    settings: ExtractionSettings,
+    margin: float,
+    tip_margin: float,
+    trim: bool,
+) -> (
+    tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        tuple[int, int],
+        SmearedCentreline,
+        NDArray[np.float64],
+    ]
+    | None
+):
+    """``_PASSES`` passes of sections along the normals of the arcs ``q``, each refitting them:
+    ``(q, rms, counts, centreline, outline)``, or ``None`` when a fit fails. With ``trim`` the
+    sections nearest the tip that are far off the arcs are left out."""
+    lengths = calibration.lengths
     scale = calibration.scale
     diameter = calibration.diameter * scale
-    profiles = line.profiles
     s = np.arange(margin, min(float(line.s[-1]), line.length), _SECTION_STEP / scale)
+    sides = None
     for _ in range(_PASSES):
         centre, heading = _two_arcs(q, lengths, s)
         normal = np.stack([np.cos(heading), -np.sin(heading)], axis=1)
-        t0, rows = profiles.sample(centre, normal, line.reach)
+        t0, rows = line.profiles.sample(centre, normal, line.reach)
         found = _run_centroids(t0, rows)
         ok = (
             np.isfinite(found[:, 0])
             & (found[:, 1] >= _WIDTH_RANGE[0] * diameter)
             & (found[:, 1] <= _WIDTH_RANGE[1] * diameter)
         )
+        if trim and ok.any():
+            # From the tip back to the first section that is near the arcs (the body's
+            # sections all stay).
+            distance = np.abs(found[:, 0])
+            limit_px = max(_OUTLIER_FACTOR * float(np.median(distance[ok])), 1.0)
+            kept = np.flatnonzero(ok)
+            end = kept.size
+            while end > 0 and distance[kept[end - 1]] > limit_px:
+                end -= 1
+            ok[kept[end:]] = False
         xy = centre[ok] + (found[ok, 0] / scale)[:, None] * normal[ok]
         q, rms, counts = fit_segments(xy, s[ok], lengths, settings, tip_margin=tip_margin)
         if not np.all(np.isfinite(q)):
@@ -577,12 +636,8 @@ def measure_smeared(
         # The swept region's sides: each dark run's ends (with the tails) on its section.
         extent = (found[ok, 2:3] + _RUN_MARGIN) / scale
         sides = (centre[ok] + (found[ok, 0:1] / scale) * normal[ok], normal[ok] * extent)
-    limit = 0.05 * calibration.diameter if settings.max_residual is None else settings.max_residual
-    if min(counts) < settings.min_points or np.any(rms > limit):
-        return None
-    body = line.width[line.s <= line.length - calibration.diameter]
-    if body.size == 0 or abs(float(np.median(body)) / calibration.diameter - 1.0) > 0.15:
+    if sides is None:
         return None
     middle, across = sides
     outline = np.concatenate([middle + across, (middle - across)[::-1]])
-    return SmearedFit(q, rms, counts, length_ratio, line, outline)
+    return q, rms, counts, line, outline
