@@ -70,7 +70,8 @@ class FrameMeasurement:
         (default) otherwise.
     smeared : bool
         Measured from the exposure-averaged darkness of a motion-blurred frame
-        (:mod:`cilia.vision.smear`), the outline having been rejected. Default ``False``.
+        (:mod:`cilia.vision.smear`), its outline having been rejected or looking smeared.
+        Default ``False``.
     """
 
     q: NDArray[np.float64]
