@@ -42,6 +42,12 @@ def measure(scene: render.Scene, q: np.ndarray, calibration=None, settings=None,
     return measured, [m.flags for m in results]
 
 
+def fast_beat(times, bending: float = 1.92) -> np.ndarray:
+    """The realistic beat at 1 cycle/s: the curvatures of a motion-blurred exposure."""
+    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
+    return render.realistic_trajectory(times, schedule, bending=(bending, bending))
+
+
 def score(measured: np.ndarray, truth: np.ndarray) -> tuple[float, np.ndarray]:
     ok = np.all(np.isfinite(measured), axis=1)
     rms = np.sqrt(np.mean((measured[ok] - truth[ok]) ** 2, axis=0)) / np.ptp(truth, axis=0)
@@ -173,10 +179,7 @@ def test_joint_fit_hands_on_less_of_a_base_error():
 def test_motion_blur_at_one_cycle_per_second(tmp_path):
     # 1 cycle/s, 25 fps, an exposure of a quarter of the frame period: each frame is the mean of
     # 8 sub-frames over 10 ms. The truth is the curvature at the frame's mid-exposure time.
-    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
-
-    def curvatures(times):
-        return render.realistic_trajectory(times, schedule)
+    curvatures = fast_beat
 
     truth = curvatures(np.arange(50) / FPS)
     rendered = render.render_video(
@@ -324,10 +327,9 @@ def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
     # Truth: the curvature at mid-exposure; the exposure mean differs by up to 1.2% of the
     # range (q'' T^2 / 24), inside the 1% RMS.
     scene, bending = FULL_EXPOSURE_SCENES[name]
-    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
 
     def curvatures(times):
-        return render.realistic_trajectory(times, schedule, bending=(bending, bending))
+        return fast_beat(times, bending)
 
     truth = curvatures(np.arange(50) / FPS)
     rendered = render.render_video(
@@ -349,10 +351,7 @@ def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
 def test_a_full_exposure_with_particles_is_flagged_where_they_touch_the_smear(tmp_path):
     # Particles drifting across a smear add their darkness to it: those frames are flagged
     # (their summed darkness is too long), the others measured; none is mismeasured.
-    schedule = cilia.Trapezoid(period=1.0, delay=0.37)
-
-    def curvatures(times):
-        return render.realistic_trajectory(times, schedule)
+    curvatures = fast_beat
 
     truth = curvatures(np.arange(50) / FPS)
     rendered = render.render_video(

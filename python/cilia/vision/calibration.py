@@ -207,6 +207,15 @@ class Calibration:
         """
         return float(self.lengths[0] + self.lengths[1])
 
+    @property
+    def holder_zone(self) -> float:
+        """Half-width of the zone behind the base line that belongs to the holder.
+
+        A float [m]: :attr:`holder_halfwidth`, or one diameter when that is ``None``; infinite
+        for a substrate across the frame.
+        """
+        return self.diameter if self.holder_halfwidth is None else float(self.holder_halfwidth)
+
     def to_image(self, xy: ArrayLike) -> NDArray[np.float64]:
         """Map model points to camera-image points.
 

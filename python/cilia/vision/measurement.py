@@ -14,7 +14,7 @@ from cilia.vision.calibration import Calibration
 from cilia.vision.centerline import cumulative_length, longest_run_indices, pair_edges
 from cilia.vision.fits import fit_segments
 from cilia.vision.flags import FATAL, FrameFlag
-from cilia.vision.region import analysis_region, otsu_level, threshold_surface
+from cilia.vision.region import AnalysisRegion, analysis_region, otsu_level, threshold_surface
 from cilia.vision.segmentation import gray_image, refine_outline, smoothed_crop
 from cilia.vision.settings import ExtractionSettings
 from cilia.vision.smear import measure_smeared, smear_fraction
@@ -169,6 +169,7 @@ def measure_frame(
     # The chain below starts `margin` in front of the base face; the cut behind the face
     # reaches half as far.
     margin = settings.base_margin + 3.0 * settings.contour_smoothing / calibration.scale
+    tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
     region = analysis_region(calibration, gray.shape[:2], 0.5 * margin * calibration.scale)
     if region is None:
         return failed_measurement(FrameFlag.NO_CONTOUR)
@@ -208,15 +209,16 @@ def measure_frame(
         support = cv2.inRange(behind, 128, 128)
         cv2.subtract(mask, support, dst=mask)
 
+    def from_darkness() -> FrameMeasurement | None:
+        """The frame measured from its motion blur's darkness (or ``None``)."""
+        return _smeared_measurement(
+            gray, offset, region, calibration, settings, margin, tip_margin, support, keep_geometry
+        )
+
     def rejected(flags: FrameFlag) -> FrameMeasurement:
         """The frame's failure, or its measurement from the motion blur's darkness."""
-        if settings.motion_blur and flags & _SMEAR_SIGNS:
-            smeared = _smeared_measurement(
-                gray, offset, region, calibration, settings, margin, support, keep_geometry
-            )
-            if smeared is not None:
-                return smeared
-        return failed_measurement(flags, level)
+        smeared = from_darkness() if settings.motion_blur and flags & _SMEAR_SIGNS else None
+        return smeared if smeared is not None else failed_measurement(flags, level)
 
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cilium = _contour_at(contours, region.probe, 0.5 * calibration.diameter * calibration.scale)
@@ -245,11 +247,7 @@ def measure_frame(
     scale = calibration.scale
     radius_px = 0.5 * calibration.diameter * scale
     model = calibration.rectified_to_model(outline)
-    holder = (
-        calibration.holder_halfwidth
-        if calibration.holder_halfwidth is not None
-        else calibration.diameter
-    )
+    holder = calibration.holder_zone
     # Cut the holder away: the outline behind the base line (plus a margin where the outline
     # turns into the holder) and within the holder zone's half-width.
     tilt = math.radians(calibration.face_tilt)
@@ -329,7 +327,6 @@ def measure_frame(
     if abs(length_ratio - 1.0) > settings.length_tolerance:
         flags |= FrameFlag.LENGTH
 
-    tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
     xy = calibration.rectified_to_model(centre)
     q, rms, counts = fit_segments(xy, s, calibration.lengths, settings, tip_margin=tip_margin)
     if counts[0] < settings.min_points or counts[1] < settings.min_points:
@@ -353,9 +350,7 @@ def measure_frame(
             or bool(np.any(rms > _SMEAR_RESIDUAL * calibration.diameter))
         ) and smear_fraction(crop, raw - crop_offset, level) > _SMEAR_RING
         if flags & _SMEAR_SIGNS or smeared_outline:
-            smeared = _smeared_measurement(
-                gray, offset, region, calibration, settings, margin, support, keep_geometry
-            )
+            smeared = from_darkness()
             if smeared is not None:
                 return smeared
             if smeared_outline:
@@ -378,17 +373,17 @@ def measure_frame(
 def _smeared_measurement(
     gray: NDArray[np.uint8],
     offset: NDArray[np.float64],
-    region,
+    region: AnalysisRegion,
     calibration: Calibration,
     settings: ExtractionSettings,
     margin: float,
+    tip_margin: float,
     support: NDArray[np.uint8] | None,
     keep_geometry: bool,
 ) -> FrameMeasurement | None:
     """The frame measured from its darkness (:func:`cilia.vision.smear.measure_smeared`), or
     ``None`` when that finds no cilium or one that fails its own checks (so that the outline's
     flags stand)."""
-    tip_margin = 0.5 * calibration.diameter if settings.tip_margin is None else settings.tip_margin
     result = measure_smeared(
         gray, offset, region, calibration, settings, margin, tip_margin, support
     )

@@ -242,11 +242,7 @@ def _reach_region(
     # whole reach for a substrate across the frame): a dark component that touches them is
     # holder or substrate, even when its grey level is so near the threshold that noise breaks
     # it into pieces.
-    holder = (
-        calibration.diameter
-        if calibration.holder_halfwidth is None
-        else min(calibration.holder_halfwidth, reach)
-    )
+    holder = min(calibration.holder_zone, reach)
     lateral = np.arange(-holder, holder + 1e-12, 3.0 / scale)
     rows = [lateral[:, None] * along - depth * normal for depth in (1.0 / scale, step)]
     seeds_model = np.concatenate(rows)

@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from cilia import _cilia, pcc
+from cilia.vision.backlight import quadratic_terms
 from cilia.vision.calibration import Calibration
 from cilia.vision.fits import fit_segments
 from cilia.vision.region import AnalysisRegion
@@ -149,8 +149,6 @@ class SmearedCentreline:
     length : float [m]
         The cilium's length ``L1 + L2`` read from its summed darkness (NaN when its foot is
         not dark).
-    contrast : float [grey level]
-        Backlight minus the cilium's dark level, median over the crop.
     profiles : _Profiles
         The frame's darkness, for sampling more sections.
     reach : float [px]
@@ -161,7 +159,6 @@ class SmearedCentreline:
     s: NDArray[np.float64]
     width: NDArray[np.float64]
     length: float
-    contrast: float
     profiles: _Profiles
     reach: float
 
@@ -225,13 +222,11 @@ def smear_fraction(crop: NDArray[np.uint8], outline: NDArray[np.float64], level:
 
 
 def _cubic_terms(u: NDArray, v: NDArray, box: tuple[int, int, int, int]) -> NDArray:
-    """The 10 monomials of degree <= 3 in the crop coordinates scaled to [-1, 1]."""
-    x = 2.0 * np.asarray(u, dtype=float) / max(box[2] - 1, 1) - 1.0
-    y = 2.0 * np.asarray(v, dtype=float) / max(box[3] - 1, 1) - 1.0
-    one = np.ones_like(x)
-    return np.stack(
-        [one, x, y, x * x, x * y, y * y, x * x * x, x * x * y, x * y * y, y * y * y], axis=-1
-    )
+    """The 10 monomials of degree <= 3 in the crop coordinates scaled to [-1, 1]: the
+    threshold surface's quadratic terms, then ``x^3, x^2 y, x y^2, y^3``."""
+    quadratic = quadratic_terms(u, v, box)
+    x, y, xx, yy = (quadratic[..., k] for k in (1, 2, 3, 5))
+    return np.concatenate([quadratic, np.stack([xx * x, xx * y, x * yy, yy * y], axis=-1)], axis=-1)
 
 
 def _backlight(
@@ -412,10 +407,10 @@ def smeared_centreline(
             last = k
             # Heading from a line through the last _HEADING_POINTS centroids: one centroid's
             # jitter over a short chord would swing the next section.
-            recent = points[max(k + 1 - _HEADING_POINTS, 0) : k + 1]
-            recent = recent[np.isfinite(recent[:, 0])]
-            if recent.shape[0] >= 3:
-                heading = _heading(recent)
+            steps = np.arange(max(k + 1 - _HEADING_POINTS, 0), k + 1)
+            steps = steps[np.isfinite(points[steps, 0])]  # not the skipped sections
+            if steps.size >= 3:
+                heading = _heading(steps, points[steps])
             reach = max(diameter, 1.5 * half + _RUN_MARGIN + 2.0)
             widest = max(widest, reach)
         else:
@@ -432,29 +427,20 @@ def smeared_centreline(
     found = np.isfinite(points[: last + 1, 0])
     points, widths, s = points[: last + 1][found], widths[: last + 1][found], s[: last + 1][found]
     length = _length_from_mass(darkness, calibration, offset, margin)
-    return SmearedCentreline(points, s, widths, length, contrast, profiles, widest)
+    return SmearedCentreline(points, s, widths, length, profiles, widest)
 
 
-@lru_cache(maxsize=16)
-def _slope_weights(n: int) -> NDArray[np.float64]:
-    """Weights ``w`` with ``w @ points`` the slope of the least-squares line through ``n``
-    equally spaced points (per spacing)."""
-    sigma = np.arange(n, dtype=float) - 0.5 * (n - 1)
-    weights = sigma / float(sigma @ sigma)
-    weights.setflags(write=False)
-    return weights
-
-
-def _heading(points: NDArray[np.float64]) -> float:
+def _heading(steps: NDArray[np.intp], points: NDArray[np.float64]) -> float:
     """Tangent angle (rad, from +y toward +x) of the least-squares line through ``points``
-    (equally spaced along the cilium, at least 2).
+    (model frame) against their march step numbers ``steps`` (at least 2 distinct).
 
     A line, not a quadratic: a quadratic's slope at its last point amplifies the centroids'
     jitter, and the march then zig-zags and runs off along a wide smear. A line through the
     last 16 px lags a curving cilium by a few degrees, which tilts the next section a little
     and moves its centroid not at all; the passes along the fitted arcs' normals follow.
     """
-    velocity = _slope_weights(points.shape[0]) @ points
+    sigma = steps - steps.mean()
+    velocity = (sigma @ points) / float(sigma @ sigma)
     return math.atan2(float(velocity[0]), float(velocity[1]))
 
 
@@ -472,11 +458,7 @@ def _length_from_mass(
     height, width = darkness.shape
     # The foot's strip up to `start` is left out (where the holder's rim is), the cilium's part
     # of it counted as D start; beside the foot, a curled cilium may reach behind the face.
-    holder = (
-        calibration.holder_halfwidth
-        if calibration.holder_halfwidth is not None
-        else calibration.diameter
-    )
+    holder = calibration.holder_zone
     tilt = math.radians(calibration.face_tilt)
     along = np.array([math.cos(tilt), math.sin(tilt)])  # the face line (model frame)
     above = np.array([-math.sin(tilt), math.cos(tilt)])
@@ -502,8 +484,7 @@ def _length_from_mass(
         return math.nan
     _, labels = cv2.connectedComponents(dark, connectivity=8)
     body = (labels == labels[fv, fu]).astype(np.uint8)
-    size = 2 * math.ceil(_RUN_MARGIN) + 1
-    body = cv2.dilate(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    body = cv2.dilate(body, _disc(math.ceil(_RUN_MARGIN)))
     area = float(darkness[(body > 0) & ahead].sum())  # px^2
     scale = calibration.scale
     diameter = calibration.diameter * scale
@@ -630,9 +611,7 @@ def _refine(
         if not np.all(np.isfinite(q)):
             return None
         widths = found[ok, 1] / scale
-        line = SmearedCentreline(
-            xy, s[ok], widths, line.length, line.contrast, line.profiles, line.reach
-        )
+        line = SmearedCentreline(xy, s[ok], widths, line.length, line.profiles, line.reach)
         # The swept region's sides: each dark run's ends (with the tails) on its section.
         extent = (found[ok, 2:3] + _RUN_MARGIN) / scale
         sides = (centre[ok] + (found[ok, 0:1] / scale) * normal[ok], normal[ok] * extent)
