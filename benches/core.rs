@@ -41,6 +41,18 @@ fn per_step(c: &mut Criterion) {
             )
         })
     });
+    // Bends beyond 1 rad on both segments: the kernels' closed forms instead of their series.
+    let q_large = Vector2::new(550.0, 330.0);
+    c.bench_function("forward dynamics (diagonal damping, bends > 1 rad)", |b| {
+        b.iter(|| {
+            forward_dynamics(
+                black_box(&p),
+                black_box(&q_large),
+                black_box(&qd),
+                black_box(&pressure),
+            )
+        })
+    });
     c.bench_function("forward dynamics (full drag)", |b| {
         b.iter(|| {
             forward_dynamics(

@@ -56,7 +56,8 @@
 //!
 //! Everything here is allocation-free and panic-free.
 
-use crate::dynamics::{actuation_force, coriolis_from, damping_matrix, elastic_force, mass_matrix};
+use crate::dynamics::{actuation_force, damping_matrix, elastic_force};
+use crate::inertia::inertial_terms;
 use crate::math::{exp, hypot};
 use crate::params::CiliumParams;
 use core::fmt;
@@ -220,8 +221,8 @@ impl RegressionSample {
         qd: &Vector2<f64>,
         pressure: &Vector2<f64>,
     ) -> Self {
-        let mass = mass_matrix(model, q);
-        let bias = coriolis_from(&mass, qd) * qd + mass.gravity;
+        let inertial = inertial_terms(model, q, qd);
+        let bias = inertial.coriolis_force + inertial.gravity;
         Self::from_forces(
             model,
             &(actuation_force(model, pressure) - bias),
@@ -384,7 +385,7 @@ impl AdaptationConfig {
         // inertial term left out, DESIGN.md §6); gravity, when on, is a function of q.
         let mut force = actuation_force(model, &pressure);
         if model.has_gravity() {
-            force -= mass_matrix(model, q).gravity;
+            force -= inertial_terms(model, q, &Vector2::zeros()).gravity;
         }
         let raw =
             RegressionSample::from_forces(model, &force, &Vector2::zeros(), &Vector2::zeros());

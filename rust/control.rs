@@ -26,7 +26,7 @@
 //! true 1/1.3); scheduled, the loop is within 4% of the area from the fifth cycle.
 
 use crate::adaptation::{AdaptationConfig, AdaptationError, AdaptationState, Multipliers};
-use crate::dynamics::{coriolis_from, mass_matrix, mass_matrix_from};
+use crate::inertia::{inertial_terms, inertial_terms_from};
 use crate::kinematics::SegmentAngles;
 use crate::params::CiliumParams;
 use crate::pressure::TrapezoidWave;
@@ -334,9 +334,9 @@ impl<P: TipPath> TrackingController<P> {
         q: &Vector2<f64>,
         qd: &Vector2<f64>,
     ) -> Option<AdaptationState> {
-        let (Some(cfg), Some(mut memory)) = (&self.adaptation, state.adaptation) else {
-            return state.adaptation;
-        };
+        // Checked before touching the memory: without adaptation nothing is copied.
+        let cfg = self.adaptation.as_ref()?;
+        let mut memory = state.adaptation?;
         let frozen = state.saturation_sign.map(|s| s != 0.0);
         cfg.learn(&self.model, &mut memory, q, qd, dt, frozen);
         Some(memory)
@@ -359,22 +359,22 @@ impl<P: TipPath> TrackingController<P> {
         let e = r.q - q;
         match self.law {
             PressureLaw::ComputedTorque { kp, kd } => {
-                let mass = mass_matrix(m, q);
+                let inertial = inertial_terms(m, q, qd);
                 let v = r.qdd + (r.qd - qd) * kd + e * kp;
-                let tau = coriolis_from(&mass, qd) * qd
+                let tau = inertial.coriolis_force
                     + scale.elastic_and_damping(m, q, qd)
-                    + mass.gravity
-                    + mass.m * v;
+                    + inertial.gravity
+                    + inertial.m * v;
                 (divide_by_area(m, &tau), state.integral)
             }
             PressureLaw::FeedforwardPid { kp, ki, kd } => {
                 // The reference generator evaluated the tip at q̄ with the model's lengths:
                 // its segment angles are the mass matrix's too.
-                let mass = mass_matrix_from(m, &r.q, reference_angles);
-                let tau = mass.m * r.qdd
-                    + coriolis_from(&mass, &r.qd) * r.qd
+                let inertial = inertial_terms_from(m, &r.q, &r.qd, reference_angles);
+                let tau = inertial.m * r.qdd
+                    + inertial.coriolis_force
                     + scale.elastic_and_damping(m, &r.q, &r.qd)
-                    + mass.gravity;
+                    + inertial.gravity;
                 let mut integral = state.integral;
                 for i in 0..2 {
                     // Conditional integration: hold the integral while it would push further
@@ -482,10 +482,12 @@ impl<P: TipPath> Controller for TrackingController<P> {
         // Commit the new memory only once everything succeeded.
         state.reference = reference;
         state.integral = integral;
-        state.adaptation = adaptation.map(|a| AdaptationState {
-            command: Some(pressure),
-            ..a
-        });
+        if let Some(a) = adaptation {
+            state.adaptation = Some(AdaptationState {
+                command: Some(pressure),
+                ..a
+            });
+        }
         for i in 0..2 {
             state.saturation_sign[i] = if unsaturated[i] > pressure[i] {
                 1.0

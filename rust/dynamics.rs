@@ -8,6 +8,7 @@
 //! [`CiliumParams::gravity`] is set (the paper has none: PDMS is near-buoyant in glycerol).
 
 use crate::drag::unit_drag_matrix;
+use crate::inertia::{inertial_terms, InertialTerms};
 use crate::kinematics::{angular_jacobians, centers_of_mass, centers_of_mass_from, SegmentAngles};
 use crate::params::{CiliumParams, DampingModel};
 use core::fmt;
@@ -159,12 +160,12 @@ pub fn inverse_dynamics(
     qd: &Vector2<f64>,
     qdd: &Vector2<f64>,
 ) -> Vector2<f64> {
-    let mass = mass_matrix(params, q);
-    mass.m * qdd
-        + coriolis_from(&mass, qd) * qd
+    let inertial = inertial_terms(params, q, qd);
+    inertial.m * qdd
+        + inertial.coriolis_force
         + elastic_force(params, q)
         + damping_matrix(params, q) * qd
-        + mass.gravity
+        + inertial.gravity
 }
 
 /// Forward dynamics `q̈ = M⁻¹ (A P − C q̇ − K q − D q̇ − G)`.
@@ -190,17 +191,17 @@ pub fn forward_dynamics(
     pressure: &Vector2<f64>,
 ) -> Result<Vector2<f64>, ModelError> {
     // forward_dynamics_from checks the inputs' finiteness.
-    let mass = mass_matrix(params, q);
-    forward_dynamics_from(params, &mass, &damping_matrix(params, q), q, qd, pressure)
+    let inertial = inertial_terms(params, q, qd);
+    forward_dynamics_from(params, &inertial, &damping_matrix(params, q), q, qd, pressure)
 }
 
-/// [`forward_dynamics`] with `M(q)` (and its gradient) and `D(q)` already evaluated at `q`, for
-/// a caller that needs them too (the stage matrix of [`crate::rosenbrock`]): the same result,
-/// without evaluating them twice.
+/// [`forward_dynamics`] with the [`InertialTerms`] and `D(q)` already evaluated at `(q, q̇)`,
+/// for a caller that needs them too (the stage matrix of [`crate::rosenbrock`]): the same
+/// result, without evaluating them twice.
 #[inline]
 pub fn forward_dynamics_from(
     params: &CiliumParams,
-    mass: &MassMatrix,
+    inertial: &InertialTerms,
     damping: &Matrix2<f64>,
     q: &Vector2<f64>,
     qd: &Vector2<f64>,
@@ -210,14 +211,17 @@ pub fn forward_dynamics_from(
         return Err(ModelError::NonFiniteInput);
     }
     let force = actuation_force(params, pressure)
-        - coriolis_from(mass, qd) * qd
+        - inertial.coriolis_force
         - elastic_force(params, q)
         - damping * qd
-        - mass.gravity;
-    if !(mass.m.iter().all(|v| v.is_finite()) && all_finite(&force)) {
+        - inertial.gravity;
+    let m = &inertial.m;
+    // M is symmetric: three entries to check.
+    let mass_finite = m[(0, 0)].is_finite() && m[(0, 1)].is_finite() && m[(1, 1)].is_finite();
+    if !(mass_finite && all_finite(&force)) {
         return Err(ModelError::Overflow);
     }
-    solve_spd(&mass.m, &force).ok_or(ModelError::SingularMassMatrix)
+    solve_spd(&inertial.m, &force).ok_or(ModelError::SingularMassMatrix)
 }
 
 /// Kinetic energy `½ q̇ᵀ M q̇` (J).
@@ -246,9 +250,10 @@ pub(crate) fn solve_spd(m: &Matrix2<f64>, b: &Vector2<f64>) -> Option<Vector2<f6
     if !(det > 0.0 && m[(0, 0)] > 0.0 && det.is_finite()) {
         return None;
     }
+    let inv = 1.0 / det;
     let x = Vector2::new(
-        (m[(1, 1)] * b[0] - m[(0, 1)] * b[1]) / det,
-        (m[(0, 0)] * b[1] - m[(1, 0)] * b[0]) / det,
+        (m[(1, 1)] * b[0] - m[(0, 1)] * b[1]) * inv,
+        (m[(0, 0)] * b[1] - m[(1, 0)] * b[0]) * inv,
     );
     all_finite(&x).then_some(x)
 }

@@ -27,7 +27,8 @@
 //! about ten measurements, while white noise on `y` is passed on with a gain of
 //! `α/√(1 − (1 − α)²) ≈ 0.58`.
 
-use crate::dynamics::{damping_matrix, elastic_force, mass_matrix};
+use crate::dynamics::{damping_matrix, elastic_force};
+use crate::inertia::inertial_terms;
 use crate::params::CiliumParams;
 use core::fmt;
 use nalgebra::{Matrix2, Vector2};
@@ -232,7 +233,7 @@ impl Estimator {
         let mut force =
             Vector2::new(m.area[0] * pressure[0], m.area[1] * pressure[1]) - elastic_force(m, q);
         if m.has_gravity() {
-            force -= mass_matrix(m, q).gravity;
+            force -= inertial_terms(m, q, &Vector2::zeros()).gravity;
         }
         solve2(&damping_matrix(m, q), &force) + bias
     }

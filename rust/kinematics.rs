@@ -71,7 +71,7 @@ pub(crate) fn local_point_sc(q: f64, sigma: f64, s: f64, c: f64) -> VecJet {
 /// Centre of mass of a uniform arc of curvature `q` and length `l`, in the segment frame:
 /// `L·[(θ − sin θ)/θ², (1 − cos θ)/θ²]`, `θ = qL` (DESIGN.md §4); `(s, c) = sin_cos(θ)`.
 #[inline(always)]
-fn local_center_of_mass_sc(q: f64, l: f64, s: f64, c: f64) -> VecJet {
+pub(crate) fn local_center_of_mass_sc(q: f64, l: f64, s: f64, c: f64) -> VecJet {
     let t = q * l;
     let x = t_minus_sin_over_t2_sc(t, s, c);
     let y = one_minus_cos_over_t2_sc(t, s, c);
@@ -109,8 +109,9 @@ fn on_segment1(jet: &VecJet, angle: f64) -> PointKinematics {
 }
 
 /// A quantity of segment 2, `p = e1(q1) + R(q1 L1) w(q2)`, with `e1` the end of segment 1 and
-/// `(s1, c1) = sin_cos(q1 L1)`.
-#[inline]
+/// `(s1, c1) = sin_cos(q1 L1)`. Always inlined, so that a caller that needs the position or the
+/// Jacobian alone (the reference's tip, the condition number) does not pay for the gradient.
+#[inline(always)]
 fn on_segment2(e1: &VecJet, s1: f64, c1: f64, l1: f64, w: &VecJet, angle: f64) -> PointKinematics {
     let rw = rotate(s1, c1, &w.v);
     let drw = rotate_derivative(s1, c1, &w.v);

@@ -52,6 +52,7 @@ pub mod control;
 pub mod drag;
 pub mod dynamics;
 pub mod estimator;
+pub mod inertia;
 pub mod integrate;
 pub mod kernels;
 pub mod kinematics;

@@ -22,7 +22,8 @@
 //!
 //! Allocation-free and panic-free, like the rest of the per-step path.
 
-use crate::dynamics::{damping_matrix, forward_dynamics_from, mass_matrix, ModelError};
+use crate::dynamics::{damping_matrix, forward_dynamics_from, ModelError};
+use crate::inertia::inertial_terms;
 use crate::integrate::{is_sane, state_derivative, State, StepError};
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
@@ -107,13 +108,13 @@ pub fn ros2_step(
     }
     // M(q) and D(q) at the step's start serve both the first stage's derivative and the stage
     // matrix; the derivative checks the state and pressure (a typed error for NaN input).
-    let mass = mass_matrix(params, &x.q);
+    let inertial = inertial_terms(params, &x.q, &x.qd);
     let damping = damping_matrix(params, &x.q);
     let f0 = State {
         q: x.qd,
-        qd: forward_dynamics_from(params, &mass, &damping, &x.q, &x.qd, start)?,
+        qd: forward_dynamics_from(params, &inertial, &damping, &x.q, &x.qd, start)?,
     };
-    let system = StageSystem::new(params, mass.m, &damping, dt)?;
+    let system = StageSystem::new(params, inertial.m, &damping, dt)?;
     let k1 = system.solve(&f0);
     let stage = State {
         q: x.q + k1.q * dt,
