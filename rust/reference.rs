@@ -13,7 +13,7 @@
 //! `q̄''` is the exact time derivative of that expression (including `dλ²/dt`), so it matches
 //! finite differences of `q̄'` everywhere, and equals the formula above where `λ = 0`.
 
-use crate::kinematics::{tip_from, SegmentAngles};
+use crate::kinematics::{tip, tip_from, tip_position_from, SegmentAngles};
 use crate::math::{exp, sqrt};
 use crate::trajectory::{BranchPoint, PathSample, TipPath};
 use nalgebra::{Matrix2, Vector2};
@@ -82,7 +82,11 @@ pub struct ClikState {
     pub offset: Vector2<f64>,
 }
 
-/// Everything the reference generator knows at one time.
+/// What the pressure law needs from the reference at one time, and the segment lengths `q̄` is
+/// for. What is only reported (the reference's tip `h(q̄)`, the condition number of
+/// `J_tip(q̄)`) is computed on request ([`ReferenceSample::tip`], [`ReferenceSample::condition`]),
+/// not at every update: a recorder asks at its record rate, a valve controller never. The desired
+/// tip is the path's ([`crate::Controller::desired_tip`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferenceSample {
     /// `q̄` (1/m).
@@ -91,14 +95,25 @@ pub struct ReferenceSample {
     pub qd: Vector2<f64>,
     /// `q̄''`.
     pub qdd: Vector2<f64>,
-    /// Desired tip `x̄` (m).
-    pub tip_desired: Vector2<f64>,
-    /// Tip of the reference, `h(q̄)` (m).
-    pub tip: Vector2<f64>,
-    /// Condition number `σ_max/σ_min` of `J_tip(q̄)` (∞ at a singular pose).
-    pub condition: f64,
-    /// Damping `λ²` used by the damped least squares (m⁴); 0 away from singularities.
+    /// Damping `λ²` used by the damped least squares (m⁴); 0 away from singularities and in
+    /// curvature mode.
     pub damping: f64,
+    /// Segment lengths of the model the reference is computed for (m).
+    pub length: [f64; 2],
+}
+
+impl ReferenceSample {
+    /// Tip of the reference, `h(q̄)` (m), with the model's lengths.
+    #[inline]
+    pub fn tip(&self) -> Vector2<f64> {
+        tip_position_from(&self.length, &self.q, &SegmentAngles::new(&self.length, &self.q))
+    }
+
+    /// Condition number `σ_max/σ_min` of `J_tip(q̄)` (∞ at a singular pose).
+    #[inline]
+    pub fn condition(&self) -> f64 {
+        SingularValues::of(&tip(&self.length, &self.q).jacobian).condition()
+    }
 }
 
 /// Why the reference generator could not advance.
@@ -214,7 +229,7 @@ impl SingularValues {
 /// let q = nalgebra::Vector2::new(1.35 / l[0], 0.8 / l[1]);
 /// let r = clik_rates(&l, &ClikConfig::default(), &path, 0.0, &q);
 /// let x = path.sample(0.0);
-/// assert_relative_eq!(r.tip, x.position, max_relative = 1e-12);
+/// assert_relative_eq!(r.tip(), x.position, max_relative = 1e-12);
 /// let j = cilia::kinematics::tip(&l, &q).jacobian;
 /// assert_relative_eq!(j * r.qd, x.velocity, max_relative = 1e-9);
 /// ```
@@ -274,10 +289,8 @@ fn clik_rates_at<P: TipPath + ?Sized>(
         q: *q,
         qd,
         qdd,
-        tip_desired: x.position,
-        tip: k.position,
-        condition: sing.condition(),
         damping,
+        length: *length,
     }
 }
 
@@ -383,14 +396,13 @@ fn clik_advance_at<P: TipPath + ?Sized>(
 
 #[inline]
 fn finite_sample(r: &ReferenceSample) -> bool {
-    r.q.iter()
-        .chain(r.qd.iter())
-        .chain(r.qdd.iter())
-        .all(|v| v.is_finite())
+    [r.q, r.qd, r.qdd]
+        .iter()
+        .all(|v| v[0].is_finite() && v[1].is_finite())
 }
 
 /// The reference at `q̄ = q_b − e`, `q̄' = q_b' + κ e`, `q̄'' = q_b'' − κ² e` (curvature mode),
-/// with the tip, desired tip and condition number for reporting, and `q̄`'s [`SegmentAngles`].
+/// and `q̄`'s [`SegmentAngles`].
 #[inline(always)]
 fn branch_sample(
     length: &[f64; 2],
@@ -400,18 +412,14 @@ fn branch_sample(
 ) -> (ReferenceSample, SegmentAngles) {
     let b = &point.branch;
     let q = b.q - e;
-    let angles = SegmentAngles::new(length, &q);
-    let k = tip_from(length, &q, &angles);
     let r = ReferenceSample {
         q,
         qd: b.qd + e * cfg.kappa,
         qdd: b.qdd - e * (cfg.kappa * cfg.kappa),
-        tip_desired: point.tip,
-        tip: k.position,
-        condition: SingularValues::of(&k.jacobian).condition(),
         damping: 0.0,
+        length: *length,
     };
-    (r, angles)
+    (r, SegmentAngles::new(length, &q))
 }
 
 /// Starts the reference at `q̄(t0) = q0` in the mode of `cfg` (curvature mode needs a path with

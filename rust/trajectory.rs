@@ -67,13 +67,11 @@ impl PhaseSample {
 }
 
 /// What the curvature-space reference needs from a path at one time, in one evaluation: the
-/// branch, the desired tip position (for reporting) and the phase it was evaluated at.
+/// branch and the phase it was evaluated at (which a learnt correction shares).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BranchPoint {
     /// The branch's curvatures and their rates.
     pub branch: BranchSample,
-    /// The desired tip position `x̄(t)` (m).
-    pub tip: Vector2<f64>,
     /// The phase, for periodic paths (`None` otherwise).
     pub phase: Option<PhaseSample>,
 }
@@ -89,12 +87,11 @@ pub trait TipPath {
         self.sample(t).position
     }
 
-    /// The branch and the desired tip at time `t` (`None` for paths without a branch);
-    /// paths override it to share work between the two.
+    /// The branch at time `t` (`None` for paths without a branch); periodic paths override it
+    /// to return their phase too.
     fn branch_point(&self, t: f64) -> Option<BranchPoint> {
         Some(BranchPoint {
             branch: self.curvature(t)?,
-            tip: self.position(t),
             phase: None,
         })
     }
@@ -537,7 +534,7 @@ impl TipPath for TipLoop {
         self.scaled(self.shape.position_sc(s, c))
     }
 
-    /// One `sin_cos` of the phase for the branch and the desired tip; the tip's position only.
+    /// One `sin_cos` of the phase, shared with a learnt correction's series.
     #[inline]
     fn branch_point(&self, t: f64) -> Option<BranchPoint> {
         let b = self.branch.as_ref()?;
@@ -550,7 +547,6 @@ impl TipPath for TipLoop {
                 qd: c.d1 * w,
                 qdd: c.d2 * (w * w),
             },
-            tip: self.scaled(self.shape.position_sc(phase.sin, phase.cos)),
             phase: Some(phase),
         })
     }

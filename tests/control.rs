@@ -25,13 +25,13 @@ fn clik_tip_error_decays_at_rate_kappa() {
     let cfg = ClikConfig::default();
     let q0 = design_start(&p) + Vector2::new(0.15 / p.length[0], -0.1 / p.length[1]);
     let (mut state, r0) = clik_start(&p.length, &cfg, &path, 0.0, &q0);
-    let e0 = (r0.tip_desired - r0.tip).norm();
+    let e0 = (path.position(0.0) - r0.tip()).norm();
     let dt = 1e-4;
     for k in 1..=3000 {
         let t = k as f64 * dt;
         let r = clik_advance(&p.length, &cfg, &path, &mut state, t).unwrap();
         if k % 1000 == 0 {
-            let ratio = (r.tip_desired - r.tip).norm() / e0;
+            let ratio = (path.position(t) - r.tip()).norm() / e0;
             let want = (-cfg.kappa * t).exp();
             assert!(
                 (ratio / want - 1.0).abs() < 0.01,
@@ -52,11 +52,12 @@ fn printed_eq4_sign_diverges() {
     };
     let q0 = design_start(&p) + Vector2::new(0.01 / p.length[0], 0.0);
     let (mut state, r0) = clik_start(&p.length, &cfg, &path, 0.0, &q0);
-    let e0 = (r0.tip_desired - r0.tip).norm();
+    let e0 = (path.position(0.0) - r0.tip()).norm();
     let mut last = 0.0;
     for k in 1..=1000 {
-        last = clik_advance(&p.length, &cfg, &path, &mut state, k as f64 * 1e-4)
-            .map(|r| (r.tip_desired - r.tip).norm())
+        let t = k as f64 * 1e-4;
+        last = clik_advance(&p.length, &cfg, &path, &mut state, t)
+            .map(|r| (path.position(t) - r.tip()).norm())
             .unwrap();
     }
     assert!(
@@ -132,7 +133,7 @@ fn reference_through_the_straight_pose_stays_finite() {
     let path = TipLoop::new(LoopShape::Cartesian(curve), 1.0, 0.0).unwrap();
     let cfg = ClikConfig::default();
     let (mut state, start) = clik_start(&l, &cfg, &path, 0.0, &Vector2::zeros());
-    assert!(start.condition.is_infinite() && start.damping > 0.0);
+    assert!(start.condition().is_infinite() && start.damping > 0.0);
     let mut min_damping_seen = f64::INFINITY;
     for k in 1..=30_000 {
         let r = clik_advance(&l, &cfg, &path, &mut state, k as f64 * 1e-4).unwrap();

@@ -330,7 +330,6 @@ fn fused_path_evaluations_agree_with_the_full_ones() {
                     corrected.curvature(t).unwrap(),
                 ),
             ] {
-                assert_relative_eq!(fused.tip, x, max_relative = 1e-13);
                 assert_relative_eq!(fused.branch.q, full.q, max_relative = 1e-13);
                 assert_relative_eq!(fused.branch.qd, full.qd, max_relative = 1e-12);
                 assert_relative_eq!(fused.branch.qdd, full.qdd, max_relative = 1e-12);

@@ -454,8 +454,11 @@ impl PyController {
             d.set_item("q_ref", [r.q[0], r.q[1]])?;
             d.set_item("qd_ref", [r.qd[0], r.qd[1]])?;
             d.set_item("qdd_ref", [r.qdd[0], r.qdd[1]])?;
-            d.set_item("tip_ref", [r.tip_desired[0], r.tip_desired[1]])?;
-            d.set_item("condition", r.condition)?;
+            if let Some(state) = &self.state {
+                let tip = crate::TipPath::position(&self.inner.path, state.reference.t);
+                d.set_item("tip_ref", [tip[0], tip[1]])?;
+            }
+            d.set_item("condition", r.condition())?;
             d.set_item("damping", r.damping)?;
         }
         if let Some(m) = o.adaptation {

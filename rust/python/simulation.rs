@@ -308,12 +308,12 @@ fn record_to_dict<'py>(
             })
             .into_pyarray(py),
         )?;
-        d.set_item("tip_of_q_ref", reference_vectors(py, s, |r| r.tip))?;
+        d.set_item("tip_of_q_ref", reference_vectors(py, s, |r| r.tip()))?;
         d.set_item(
             "condition",
             Array1::from_iter(
                 s.iter()
-                    .map(|x| x.reference().map_or(f64::NAN, |r| r.condition)),
+                    .map(|x| x.reference().map_or(f64::NAN, |r| r.condition())),
             )
             .into_pyarray(py),
         )?;
