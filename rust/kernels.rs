@@ -25,12 +25,12 @@ pub struct Jet {
 /// Below this `|t|` the Taylor branch is used.
 ///
 /// At `|t| = 1` the closed forms have lost at most ~2 digits to cancellation (worst: the second
-/// derivative of `(t − sin t)/t²`, ~1e-14 relative) and the 10-term series is converged to
-/// better than 1e-17.
+/// derivative of `(t − sin t)/t²`, ~1e-14 relative) and the 9-term series are converged to
+/// better than 1e-17 (the first term left out is below 1e-17 of every value and derivative).
 pub const SERIES_SWITCH: f64 = 1.0;
 
 /// Number of Taylor terms (powers `t^(2n+p)`, `n < TERMS`).
-const TERMS: usize = 10;
+const TERMS: usize = 9;
 
 const fn factorial(n: usize) -> f64 {
     let mut f = 1.0;
@@ -81,7 +81,6 @@ const fn series(p: usize, m: usize) -> Series {
     Series { value, d1, d2 }
 }
 
-const SIN_OVER_T: Series = series(0, 1);
 const ONE_MINUS_COS_OVER_T2: Series = series(0, 2);
 const T_MINUS_SIN_OVER_T2: Series = series(1, 3);
 
@@ -120,7 +119,15 @@ fn odd_series(t: f64, s: &Series) -> Jet {
 #[inline(always)]
 pub fn sin_over_t_sc(t: f64, sin_t: f64, cos_t: f64) -> Jet {
     if t.abs() < SERIES_SWITCH {
-        return even_series(t, &SIN_OVER_T);
+        // sin t / t = 1 − t·g with g = (t − sin t)/t²: g's series, which a segment's end point
+        // and centre of mass at the same t share, so one series serves both. No cancellation:
+        // t·g ≤ 1/6 here, and the derivatives' two terms have the same sign.
+        let g = odd_series(t, &T_MINUS_SIN_OVER_T2);
+        return Jet {
+            value: 1.0 - t * g.value,
+            d1: -(g.value + t * g.d1),
+            d2: -(2.0 * g.d1 + t * g.d2),
+        };
     }
     // t f = sin t  ⇒  f + t f' = cos t  ⇒  2 f' + t f'' = −sin t.
     let inv = 1.0 / t;
