@@ -248,6 +248,25 @@ fn closed_loop(c: &mut Criterion) {
     group.bench_function("robust law, 1 kHz, ROS2 at dt=1e-3 (1e4 steps)", |b| {
         b.iter(|| simulate(&p, &robust, black_box(State::at_rest(q0)), &cfg).unwrap())
     });
+    // What a user runs by default: the robust law on the curvature reference with tip
+    // learning (no tips to learn from here), ROS2 at the control period.
+    let default = {
+        use cilia::reference::{ClikConfig, ReferenceMode};
+        let branch = cilia::reach::design_loop(&p, 0.5, 0.1).unwrap();
+        TrackingController {
+            path: branch,
+            clik: ClikConfig {
+                mode: ReferenceMode::Curvature,
+                ..ClikConfig::default()
+            },
+            tip_learning: Some(cilia::tip_learning::TipLearning::default()),
+            ..robust
+        }
+    };
+    group.bench_function(
+        "robust law, curvature reference + tip learning, 1 kHz, ROS2 at dt=1e-3 (1e4 steps)",
+        |b| b.iter(|| simulate(&p, &default, black_box(State::at_rest(q0)), &cfg).unwrap()),
+    );
     // The same sampled loop by hand with ROS2 taking the control period as its step (not yet
     // in `simulate`): one controller update and one ROS2 step per millisecond.
     group.bench_function(

@@ -272,7 +272,8 @@ fn clik_rates_at<P: TipPath + ?Sized>(
         (0.0, 0.0)
     };
     let g = jt * j + Matrix2::identity() * damping;
-    let qd = solve2(&g, &(jt * u));
+    let g_inv = inverse2(&g);
+    let qd = g_inv * (jt * u);
 
     let jdot = k.jacobian_derivative(&qd);
     let gdot0 = jdot.transpose() * j + jt * jdot;
@@ -284,7 +285,7 @@ fn clik_rates_at<P: TipPath + ?Sized>(
     };
     let udot = x.acceleration + (x.velocity - j * qd) * cfg.kappa;
     let rhs = jdot.transpose() * u + jt * udot - (gdot0 + Matrix2::identity() * damping_rate) * qd;
-    let qdd = solve2(&g, &rhs);
+    let qdd = g_inv * rhs;
     ReferenceSample {
         q: *q,
         qd,
@@ -294,17 +295,21 @@ fn clik_rates_at<P: TipPath + ?Sized>(
     }
 }
 
-/// Solves a 2×2 system by Cramer's rule (`G` is SPD here: `JᵀJ + λ²I` with `λ > 0` whenever
-/// `J` is singular). A zero determinant yields zeros rather than a panic or NaN.
+/// `G⁻¹` of a 2×2 `G` by the adjugate (`G` is SPD here: `JᵀJ + λ²I` with `λ > 0` whenever `J`
+/// is singular), computed once for `q̄'` and `q̄''`, which share `G`. A zero or non-finite
+/// determinant yields zeros rather than a panic or NaN.
 #[inline]
-fn solve2(g: &Matrix2<f64>, b: &Vector2<f64>) -> Vector2<f64> {
+fn inverse2(g: &Matrix2<f64>) -> Matrix2<f64> {
     let det = g[(0, 0)] * g[(1, 1)] - g[(0, 1)] * g[(1, 0)];
     if det == 0.0 || !det.is_finite() {
-        return Vector2::zeros();
+        return Matrix2::zeros();
     }
-    Vector2::new(
-        (g[(1, 1)] * b[0] - g[(0, 1)] * b[1]) / det,
-        (g[(0, 0)] * b[1] - g[(1, 0)] * b[0]) / det,
+    let inv = 1.0 / det;
+    Matrix2::new(
+        g[(1, 1)] * inv,
+        -g[(0, 1)] * inv,
+        -g[(1, 0)] * inv,
+        g[(0, 0)] * inv,
     )
 }
 
