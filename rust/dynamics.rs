@@ -192,7 +192,14 @@ pub fn forward_dynamics(
 ) -> Result<Vector2<f64>, ModelError> {
     // forward_dynamics_from checks the inputs' finiteness.
     let inertial = inertial_terms(params, q, qd);
-    forward_dynamics_from(params, &inertial, &damping_matrix(params, q), q, qd, pressure)
+    forward_dynamics_from(
+        params,
+        &inertial,
+        &damping_matrix(params, q),
+        q,
+        qd,
+        pressure,
+    )
 }
 
 /// [`forward_dynamics`] with the [`InertialTerms`] and `D(q)` already evaluated at `(q, q̇)`,

@@ -30,7 +30,10 @@ impl State {
     /// True when all four components are finite.
     #[inline]
     pub fn is_finite(&self) -> bool {
-        self.q[0].is_finite() && self.q[1].is_finite() && self.qd[0].is_finite() && self.qd[1].is_finite()
+        self.q[0].is_finite()
+            && self.q[1].is_finite()
+            && self.qd[0].is_finite()
+            && self.qd[1].is_finite()
     }
 
     fn to_vector(self) -> Vector4<f64> {
