@@ -7,7 +7,7 @@
 //! from `D_full`, so that `d0,1` includes segment 2 being dragged sideways by `q1` (it is
 //! `d·D_full,11(0)`, not the `d L1⁵/20` of segment 1 alone).
 
-use crate::kinematics::{local_point, rotate, rotate_derivative};
+use crate::kinematics::{local_point, local_point_jet, rotate, rotate_derivative};
 use crate::quadrature::{gauss_legendre, GaussLegendre};
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
@@ -40,7 +40,7 @@ pub fn unit_drag_matrix(length: &[f64; 2], q: &Vector2<f64>) -> Matrix2<f64> {
     let h1 = 0.5 * l1;
     for k in 0..DRAG_NODES {
         let sigma = h1 * (1.0 + RULE.nodes[k]);
-        let (jet, _, _) = local_point(q[0], sigma);
+        let jet = local_point_jet(q[0], sigma);
         d11 += RULE.weights[k] * jet.d1.norm_squared();
     }
     d11 *= h1;
@@ -50,7 +50,7 @@ pub fn unit_drag_matrix(length: &[f64; 2], q: &Vector2<f64>) -> Matrix2<f64> {
     let (mut a11, mut a12, mut a22) = (0.0, 0.0, 0.0);
     for k in 0..DRAG_NODES {
         let sigma = h2 * (1.0 + RULE.nodes[k]);
-        let (w, _, _) = local_point(q[1], sigma);
+        let w = local_point_jet(q[1], sigma);
         let col1 = e1.d1 + rotate_derivative(s1, c1, &w.v) * l1;
         let col2 = rotate(s1, c1, &w.d1);
         let wk = RULE.weights[k];

@@ -13,6 +13,7 @@
 
 use crate::kernels::{
     one_minus_cos_over_t2_sc, one_minus_cos_over_t_sc, sin_over_t_sc, t_minus_sin_over_t2_sc,
+    SERIES_SWITCH,
 };
 use crate::math::sin_cos;
 use nalgebra::{Matrix2, Vector2};
@@ -52,6 +53,26 @@ pub(crate) struct VecJet {
 pub(crate) fn local_point(q: f64, sigma: f64) -> (VecJet, f64, f64) {
     let (s, c) = sin_cos(q * sigma);
     (local_point_sc(q, sigma, s, c), s, c)
+}
+
+/// `(sin t, cos t)` as the kernels of [`crate::kernels`] read them: not at all on their Taylor
+/// branch (`|t| < SERIES_SWITCH`), where `(0, 1)` stands in and no `sin_cos` is spent. Only
+/// for an angle that is not also a rotation (segment 2's, a point's within a segment).
+#[inline(always)]
+fn kernel_sin_cos(t: f64) -> (f64, f64) {
+    if t.abs() < SERIES_SWITCH {
+        (0.0, 1.0)
+    } else {
+        sin_cos(t)
+    }
+}
+
+/// [`local_point`] without the rotation: the same jet, with a `sin_cos` only where the
+/// kernels' closed forms need it.
+#[inline(always)]
+pub(crate) fn local_point_jet(q: f64, sigma: f64) -> VecJet {
+    let (s, c) = kernel_sin_cos(q * sigma);
+    local_point_sc(q, sigma, s, c)
 }
 
 /// [`local_point`] given `(sin t, cos t)`.
@@ -148,25 +169,30 @@ fn on_segment2(e1: &VecJet, s1: f64, c1: f64, l1: f64, w: &VecJet, angle: f64) -
 pub fn point(length: &[f64; 2], q: &Vector2<f64>, s: f64) -> PointKinematics {
     let l1 = length[0];
     if s <= l1 {
-        let (jet, _, _) = local_point(q[0], s);
+        let jet = local_point_jet(q[0], s);
         return on_segment1(&jet, q[0] * s);
     }
     let (e1, s1, c1) = local_point(q[0], l1);
     let sigma = s - l1;
-    let (w, _, _) = local_point(q[1], sigma);
+    let w = local_point_jet(q[1], sigma);
     on_segment2(&e1, s1, c1, l1, &w, q[0] * l1 + q[1] * sigma)
 }
 
-/// `(sin θ_i, cos θ_i)` of the segments' tangent angles `θ_i = q_i L_i`: the only
-/// transcendental work a function of a configuration needs, computed once so that the tip and
-/// the centres of mass at one `q` (the reference and the pressure law's mass matrix at `q̄`)
-/// share it.
+/// `(sin θ_i, cos θ_i)` of the segments' tangent angles `θ_i = q_i L_i` as the kinematics of
+/// one configuration read them: the only transcendental work a function of a configuration
+/// needs, computed once so that the tip and the centres of mass at one `q` (the reference and
+/// the pressure law's mass matrix at `q̄`) share it.
+///
+/// `θ1` is a rotation (segment 2's frame) and is always computed. `θ2` enters only through
+/// segment 2's kernels, which do not read it on their Taylor branch (`|θ2| <
+/// SERIES_SWITCH`): there no `sin_cos` is spent and `(0, 1)` stands in, so the entries for
+/// segment 2 are for the crate's kinematics, not `sin θ2` and `cos θ2` to read elsewhere.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentAngles {
-    /// `sin θ_i`.
-    pub sin: [f64; 2],
-    /// `cos θ_i`.
-    pub cos: [f64; 2],
+    /// `sin θ_i` (segment 2: where its kernels read it).
+    pub(crate) sin: [f64; 2],
+    /// `cos θ_i` (segment 2: where its kernels read it).
+    pub(crate) cos: [f64; 2],
 }
 
 impl SegmentAngles {
@@ -174,7 +200,7 @@ impl SegmentAngles {
     #[inline]
     pub fn new(length: &[f64; 2], q: &Vector2<f64>) -> Self {
         let (s1, c1) = sin_cos(q[0] * length[0]);
-        let (s2, c2) = sin_cos(q[1] * length[1]);
+        let (s2, c2) = kernel_sin_cos(q[1] * length[1]);
         Self {
             sin: [s1, s2],
             cos: [c1, c2],
