@@ -297,3 +297,49 @@ pub fn angular_jacobians(length: &[f64; 2]) -> [Vector2<f64>; 2] {
 pub fn tip_angle(length: &[f64; 2], q: &Vector2<f64>) -> f64 {
     q[0] * length[0] + q[1] * length[1]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The `sin_cos` the kernels' Taylor branch does not read changes nothing: the kinematics
+    /// from [`SegmentAngles::new`] and [`local_point_jet`] are bit for bit those from every
+    /// `sin_cos` computed, through the branch switch at 1 rad and at `q = 0`.
+    #[test]
+    fn skipped_sin_cos_gives_the_same_bits() {
+        let l = [3e-3, 5e-3];
+        let full = |q: &Vector2<f64>| {
+            let (s1, c1) = sin_cos(q[0] * l[0]);
+            let (s2, c2) = sin_cos(q[1] * l[1]);
+            SegmentAngles {
+                sin: [s1, s2],
+                cos: [c1, c2],
+            }
+        };
+        let mut n = 0;
+        for i in -60..=60 {
+            for j in -80..=80 {
+                let q = Vector2::new(i as f64 * 10.0, j as f64 * 5.0 + 1e-3);
+                for q in [q, Vector2::new(q[0], 1.0 / l[1]), Vector2::new(q[0], 0.0)] {
+                    let (lazy, all) = (SegmentAngles::new(&l, &q), full(&q));
+                    assert_eq!(tip_from(&l, &q, &lazy), tip_from(&l, &q, &all));
+                    assert_eq!(
+                        centers_of_mass_from(&l, &q, &lazy),
+                        centers_of_mass_from(&l, &q, &all)
+                    );
+                    for sigma in [0.3e-3, 2.0e-3, 4.9e-3] {
+                        let (jet, _, _) = local_point(q[1], sigma);
+                        let lazy = local_point_jet(q[1], sigma);
+                        assert_eq!(
+                            (lazy.v, lazy.d1, lazy.d2),
+                            (jet.v, jet.d1, jet.d2),
+                            "q = {q:?}, σ = {sigma}"
+                        );
+                    }
+                    n += 1;
+                }
+            }
+        }
+        assert!(n > 50_000);
+    }
+}
