@@ -14,7 +14,9 @@
 //! derivatives by `R(θ1)ᵀ` replaces the rotation of every `w` term, and `R(θ1)ᵀ R'(θ1) = S` with
 //! `S v = (v_y, −v_x)`.
 
-use crate::kinematics::{local_center_of_mass_sc, local_point_sc, SegmentAngles};
+use crate::kinematics::{
+    angular_jacobians, local_center_of_mass_sc, local_point_sc, rotate, SegmentAngles,
+};
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
 
@@ -35,10 +37,10 @@ fn quarter_turn(v: &Vector2<f64>) -> Vector2<f64> {
     Vector2::new(v.y, -v.x)
 }
 
-/// `R(θ)ᵀ v`, `(s, c) = (sin θ, cos θ)` (the inverse of [`crate::kinematics::rotate`]).
+/// `R(θ)ᵀ v = R(−θ) v`, `(s, c) = (sin θ, cos θ)`.
 #[inline(always)]
 fn unrotate(s: f64, c: f64, v: &Vector2<f64>) -> Vector2<f64> {
-    Vector2::new(v.x * c - v.y * s, v.x * s + v.y * c)
+    rotate(-s, c, v)
 }
 
 /// [`InertialTerms`] at `(q, q̇)`.
@@ -75,7 +77,6 @@ pub fn inertial_terms_from(
     let e1 = local_point_sc(q[0], l1, s1, c1);
     let w = local_center_of_mass_sc(q[1], l2, angles.sin[1], angles.cos[1]);
     let (m1, m2) = (params.inertial_mass(0), params.inertial_mass(1));
-    let (i1, i2) = (params.inertia[0], params.inertia[1]);
 
     // Segment 2's Jacobian columns and second derivatives in the frame of segment 1's end.
     let col1 = unrotate(s1, c1, &e1.d1) + quarter_turn(&w.v) * l1;
@@ -86,13 +87,13 @@ pub fn inertial_terms_from(
     // J̇₂ q̇ = Σ_jk ∂²c₂/∂q_j∂q_k q̇_j q̇_k.
     let a2 = d11 * (v1 * v1) + d12 * (2.0 * v1 * v2) + w.d2 * (v2 * v2);
 
-    // Rotational parts, I_i ω_i ω_iᵀ with ω1 = (L1/2) q̇1, ω2 = L1 q̇1 + (L2/2) q̇2.
-    let m11 = m1 * com1.d1.norm_squared()
-        + m2 * col1.norm_squared()
-        + i1 * (0.25 * l1 * l1)
-        + i2 * (l1 * l1);
-    let m12 = m2 * col1.dot(&col2) + i2 * (0.5 * l1 * l2);
-    let m22 = m2 * col2.norm_squared() + i2 * (0.25 * l2 * l2);
+    let m11 = m1 * com1.d1.norm_squared() + m2 * col1.norm_squared();
+    let m12 = m2 * col1.dot(&col2);
+    let m22 = m2 * col2.norm_squared();
+    // The bodies' rotation, Σ I_i ω_i ω_iᵀ with the constant angular Jacobians.
+    let [omega1, omega2] = angular_jacobians(&params.length);
+    let rotational = omega1 * omega1.transpose() * params.inertia[0]
+        + omega2 * omega2.transpose() * params.inertia[1];
     let coriolis_force = Vector2::new(
         m1 * com1.d1.dot(&com1.d2) * (v1 * v1) + m2 * col1.dot(&a2),
         m2 * col2.dot(&a2),
@@ -109,7 +110,7 @@ pub fn inertial_terms_from(
         Vector2::zeros()
     };
     InertialTerms {
-        m: Matrix2::new(m11, m12, m12, m22),
+        m: Matrix2::new(m11, m12, m12, m22) + rotational,
         coriolis_force,
         gravity,
     }

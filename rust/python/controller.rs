@@ -454,8 +454,10 @@ impl PyController {
             d.set_item("q_ref", [r.q[0], r.q[1]])?;
             d.set_item("qd_ref", [r.qd[0], r.qd[1]])?;
             d.set_item("qdd_ref", [r.qdd[0], r.qdd[1]])?;
-            if let Some(state) = &self.state {
-                let tip = crate::TipPath::position(&self.inner.path, state.reference.t);
+            if let Some(tip) = self
+                .state
+                .and_then(|s| self.inner.desired_tip(s.reference.t))
+            {
                 d.set_item("tip_ref", [tip[0], tip[1]])?;
             }
             d.set_item("condition", r.condition())?;

@@ -319,6 +319,16 @@ FULL_EXPOSURE_SCENES = {
 }
 
 
+def _extract_full_exposure(path, scene, curvatures):
+    """50 frames of ``scene`` with the shutter open for the whole 40-ms frame period (16
+    renderings averaged per exposure), extracted: the mid-exposure truth and the result."""
+    truth = curvatures(np.arange(50) / FPS)
+    rendered = render.render_video(
+        path, truth, scene=scene, fps=FPS, exposure=0.04, trajectory=curvatures, subframes=16
+    )
+    return truth, video.extract(rendered.path, None, rendered.calibration)
+
+
 @pytest.mark.parametrize("name", list(FULL_EXPOSURE_SCENES))
 def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
     # 1 cycle/s with the shutter open for the whole 40-ms frame period at 25 fps: during the
@@ -328,20 +338,9 @@ def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
     # range (q'' T^2 / 24), inside the 1% RMS.
     scene, bending = FULL_EXPOSURE_SCENES[name]
 
-    def curvatures(times):
-        return fast_beat(times, bending)
-
-    truth = curvatures(np.arange(50) / FPS)
-    rendered = render.render_video(
-        tmp_path / "smeared.mkv",
-        truth,
-        scene=scene,
-        fps=FPS,
-        exposure=0.04,
-        trajectory=curvatures,
-        subframes=16,
+    truth, result = _extract_full_exposure(
+        tmp_path / "smeared.mkv", scene, lambda times: fast_beat(times, bending)
     )
-    result = video.extract(rendered.path, None, rendered.calibration)
     fraction, rms = score(result.q, truth)
     assert fraction >= 0.99, f"{name}: {fraction:.1%} measured\n{result.summary}"
     assert np.all(rms <= 0.01), f"{name}: RMS error {rms} of the range"
@@ -351,19 +350,9 @@ def test_a_full_frame_exposure_at_one_cycle_per_second(tmp_path, name):
 def test_a_full_exposure_with_particles_is_flagged_where_they_touch_the_smear(tmp_path):
     # Particles drifting across a smear add their darkness to it: those frames are flagged
     # (their summed darkness is too long), the others measured; none is mismeasured.
-    curvatures = fast_beat
-
-    truth = curvatures(np.arange(50) / FPS)
-    rendered = render.render_video(
-        tmp_path / "particles.mkv",
-        truth,
-        scene=render.Scene(particles=40),
-        fps=FPS,
-        exposure=0.04,
-        trajectory=curvatures,
-        subframes=16,
+    truth, result = _extract_full_exposure(
+        tmp_path / "particles.mkv", render.Scene(particles=40), fast_beat
     )
-    result = video.extract(rendered.path, None, rendered.calibration)
     fraction, rms = score(result.q, truth)
     # Measured: 92-97.5% of the frames (50 and 200 of them), RMS 0.3% / 0.5%.
     assert fraction >= 0.85
