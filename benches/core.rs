@@ -41,9 +41,10 @@ fn per_step(c: &mut Criterion) {
             )
         })
     });
-    // Bends beyond 1 rad on both segments: the kernels' closed forms instead of their series.
-    let q_large = Vector2::new(550.0, 330.0);
-    c.bench_function("forward dynamics (diagonal damping, bends > 1 rad)", |b| {
+    // Bends beyond 2 rad on both segments: the kernels' closed forms (two `sin_cos`) instead of
+    // their series.
+    let q_large = Vector2::new(800.0, 480.0);
+    c.bench_function("forward dynamics (diagonal damping, bends > 2 rad)", |b| {
         b.iter(|| {
             forward_dynamics(
                 black_box(&p),

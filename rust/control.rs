@@ -370,7 +370,7 @@ impl<P: TipPath> TrackingController<P> {
             PressureLaw::FeedforwardPid { kp, ki, kd } => {
                 // The reference generator evaluated the tip at q̄ with the model's lengths:
                 // its segment angles are the mass matrix's too.
-                let inertial = inertial_terms_from(m, &r.q, &r.qd, reference_angles);
+                let inertial = inertial_terms_from(m, &r.qd, reference_angles);
                 let tau = inertial.m * r.qdd
                     + inertial.coriolis_force
                     + scale.elastic_and_damping(m, &r.q, &r.qd)

@@ -7,7 +7,8 @@
 //! from `D_full`, so that `d0,1` includes segment 2 being dragged sideways by `q1` (it is
 //! `d·D_full,11(0)`, not the `d L1⁵/20` of segment 1 alone).
 
-use crate::kinematics::{local_point, local_point_jet, rotate, rotate_derivative};
+use crate::kernels::AngleKernels;
+use crate::kinematics::{end_derivatives_in_end_frame, local_point_from, quarter_turn};
 use crate::quadrature::{gauss_legendre, GaussLegendre};
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
@@ -35,30 +36,27 @@ const RULE: GaussLegendre<DRAG_NODES> = gauss_legendre();
 /// ```
 pub fn unit_drag_matrix(length: &[f64; 2], q: &Vector2<f64>) -> Matrix2<f64> {
     let (l1, l2) = (length[0], length[1]);
-    // Segment 1: J_s = [∂p/∂q1, 0].
+    let (h1, h2) = (0.5 * l1, 0.5 * l2);
+    // Segment 2, p = e1(q1) + R(q1 L1) w(q2; σ), in the frame of segment 1's end: the integrand
+    // `J_sᵀ J_s` is invariant under that rotation (as in `crate::inertia`).
+    let (end_d1, _) = end_derivatives_in_end_frame(&AngleKernels::new(q[0] * l1), l1);
     let mut d11 = 0.0;
-    let h1 = 0.5 * l1;
-    for k in 0..DRAG_NODES {
-        let sigma = h1 * (1.0 + RULE.nodes[k]);
-        let jet = local_point_jet(q[0], sigma);
-        d11 += RULE.weights[k] * jet.d1.norm_squared();
-    }
-    d11 *= h1;
-    // Segment 2: p = e1(q1) + R(q1 L1) w(q2; σ).
-    let (e1, s1, c1) = local_point(q[0], l1);
-    let h2 = 0.5 * l2;
     let (mut a11, mut a12, mut a22) = (0.0, 0.0, 0.0);
     for k in 0..DRAG_NODES {
-        let sigma = h2 * (1.0 + RULE.nodes[k]);
-        let w = local_point_jet(q[1], sigma);
-        let col1 = e1.d1 + rotate_derivative(s1, c1, &w.v) * l1;
-        let col2 = rotate(s1, c1, &w.d1);
+        // Node k of either segment, side by side: one pass for both angles.
+        let (sigma1, sigma2) = (h1 * (1.0 + RULE.nodes[k]), h2 * (1.0 + RULE.nodes[k]));
+        let [k1, k2] = AngleKernels::pair([q[0] * sigma1, q[1] * sigma2]);
         let wk = RULE.weights[k];
+        // Segment 1: J_s = [∂p/∂q1, 0].
+        d11 += wk * local_point_from(&k1, sigma1).d1.norm_squared();
+        let w = local_point_from(&k2, sigma2);
+        let col1 = end_d1 + quarter_turn(&w.v) * l1;
+        let col2 = w.d1;
         a11 += wk * col1.norm_squared();
         a12 += wk * col1.dot(&col2);
         a22 += wk * col2.norm_squared();
     }
-    let d11 = d11 + a11 * h2;
+    let d11 = d11 * h1 + a11 * h2;
     Matrix2::new(d11, a12 * h2, a12 * h2, a22 * h2)
 }
 

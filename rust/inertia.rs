@@ -12,10 +12,13 @@
 //! Segment 2's centre of mass `c2 = e1(q1) + R(θ1) w(q2)` is handled in the frame of segment 1's
 //! end, where every entry is a dot product and so does not change: rotating `e1`'s two
 //! derivatives by `R(θ1)ᵀ` replaces the rotation of every `w` term, and `R(θ1)ᵀ R'(θ1) = S` with
-//! `S v = (v_y, −v_x)`.
+//! `S v = (v_y, −v_x)`. In that frame `e1`'s derivatives are the centre-of-mass kernels at `θ1`
+//! ([`crate::kinematics::end_derivatives_in_end_frame`]), so no rotation is needed at all
+//! (gravity, which is not rotation invariant, is the exception).
 
 use crate::kinematics::{
-    angular_jacobians, local_center_of_mass_sc, local_point_sc, rotate, SegmentAngles,
+    angular_jacobians, end_derivatives_in_end_frame, local_center_of_mass_from, quarter_turn,
+    rotate, SegmentAngles,
 };
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
@@ -29,12 +32,6 @@ pub struct InertialTerms {
     pub coriolis_force: Vector2<f64>,
     /// `G(q) = −Σ m_b,i J_ciᵀ g` (N·m²; zero without gravity).
     pub gravity: Vector2<f64>,
-}
-
-/// `S v = R(θ)ᵀ R'(θ) v = (v_y, −v_x)`.
-#[inline(always)]
-fn quarter_turn(v: &Vector2<f64>) -> Vector2<f64> {
-    Vector2::new(v.y, -v.x)
 }
 
 /// `R(θ)ᵀ v = R(−θ) v`, `(s, c) = (sin θ, cos θ)`.
@@ -59,7 +56,7 @@ fn unrotate(s: f64, c: f64, v: &Vector2<f64>) -> Vector2<f64> {
 /// ```
 #[inline]
 pub fn inertial_terms(params: &CiliumParams, q: &Vector2<f64>, qd: &Vector2<f64>) -> InertialTerms {
-    inertial_terms_from(params, q, qd, &SegmentAngles::new(&params.length, q))
+    inertial_terms_from(params, qd, &SegmentAngles::new(&params.length, q))
 }
 
 /// [`inertial_terms`] given the configuration's [`SegmentAngles`] (shared with the tip
@@ -67,21 +64,23 @@ pub fn inertial_terms(params: &CiliumParams, q: &Vector2<f64>, qd: &Vector2<f64>
 #[inline(always)]
 pub fn inertial_terms_from(
     params: &CiliumParams,
-    q: &Vector2<f64>,
     qd: &Vector2<f64>,
     angles: &SegmentAngles,
 ) -> InertialTerms {
     let (l1, l2) = (params.length[0], params.length[1]);
-    let (s1, c1) = (angles.sin[0], angles.cos[0]);
-    let com1 = local_center_of_mass_sc(q[0], l1, s1, c1);
-    let e1 = local_point_sc(q[0], l1, s1, c1);
-    let w = local_center_of_mass_sc(q[1], l2, angles.sin[1], angles.cos[1]);
+    let [k1, k2] = &angles.kernels;
+    let com1 = local_center_of_mass_from(k1, l1);
+    let w = local_center_of_mass_from(k2, l2);
     let (m1, m2) = (params.inertial_mass(0), params.inertial_mass(1));
 
-    // Segment 2's Jacobian columns and second derivatives in the frame of segment 1's end.
-    let col1 = unrotate(s1, c1, &e1.d1) + quarter_turn(&w.v) * l1;
+    // Segment 2's Jacobian columns and second derivatives in the frame of segment 1's end, where
+    // segment 1's end-point derivatives need no rotation: `M` and `C q̇` depend on `θ1` only
+    // through the centre-of-mass kernels, as they must (they are invariant under rotating the
+    // whole cilium).
+    let (end_d1, end_d2) = end_derivatives_in_end_frame(k1, l1);
+    let col1 = end_d1 + quarter_turn(&w.v) * l1;
     let col2 = w.d1;
-    let d11 = unrotate(s1, c1, &e1.d2) - w.v * (l1 * l1);
+    let d11 = end_d2 - w.v * (l1 * l1);
     let d12 = quarter_turn(&w.d1) * l1;
     let (v1, v2) = (qd[0], qd[1]);
     // J̇₂ q̇ = Σ_jk ∂²c₂/∂q_j∂q_k q̇_j q̇_k.
@@ -100,7 +99,7 @@ pub fn inertial_terms_from(
     );
     let gravity = if params.has_gravity() {
         let g = Vector2::new(params.gravity[0], params.gravity[1]);
-        let g_end = unrotate(s1, c1, &g);
+        let g_end = unrotate(k1.sin, k1.cos, &g);
         let (b1, b2) = (params.buoyant_mass(0), params.buoyant_mass(1));
         -Vector2::new(
             b1 * com1.d1.dot(&g) + b2 * col1.dot(&g_end),

@@ -9,13 +9,9 @@
 //!
 //! Every function returns the position together with its Jacobian `∂p/∂q` and the Jacobian's
 //! derivatives `∂J/∂q_k` (what J̇, the Christoffel symbols and the CLIK acceleration need), all
-//! from one `sin_cos` per segment.
+//! from one [`AngleKernels`] per segment (no `sin_cos` below 2 rad of bend).
 
-use crate::kernels::{
-    one_minus_cos_over_t2_sc, one_minus_cos_over_t_sc, sin_over_t_sc, t_minus_sin_over_t2_sc,
-    SERIES_SWITCH,
-};
-use crate::math::sin_cos;
+use crate::kernels::AngleKernels;
 use nalgebra::{Matrix2, Vector2};
 
 /// A point of the cilium (a backbone point or a centre of mass) with its derivatives.
@@ -51,36 +47,20 @@ pub(crate) struct VecJet {
 /// `(sin t, cos t)` of `t = q σ` is returned too: it is the rotation to the next segment.
 #[inline]
 pub(crate) fn local_point(q: f64, sigma: f64) -> (VecJet, f64, f64) {
-    let (s, c) = sin_cos(q * sigma);
-    (local_point_sc(q, sigma, s, c), s, c)
+    let k = AngleKernels::new(q * sigma);
+    (local_point_from(&k, sigma), k.sin, k.cos)
 }
 
-/// `(sin t, cos t)` as the kernels of [`crate::kernels`] read them: not at all on their Taylor
-/// branch (`|t| < SERIES_SWITCH`), where `(0, 1)` stands in and no `sin_cos` is spent. Only
-/// for an angle that is not also a rotation (segment 2's, a point's within a segment).
-#[inline(always)]
-fn kernel_sin_cos(t: f64) -> (f64, f64) {
-    if t.abs() < SERIES_SWITCH {
-        (0.0, 1.0)
-    } else {
-        sin_cos(t)
-    }
-}
-
-/// [`local_point`] without the rotation: the same jet, with a `sin_cos` only where the
-/// kernels' closed forms need it.
+/// [`local_point`] without the rotation (for a point that is not a segment's end).
 #[inline(always)]
 pub(crate) fn local_point_jet(q: f64, sigma: f64) -> VecJet {
-    let (s, c) = kernel_sin_cos(q * sigma);
-    local_point_sc(q, sigma, s, c)
+    local_point_from(&AngleKernels::new(q * sigma), sigma)
 }
 
-/// [`local_point`] given `(sin t, cos t)`.
+/// [`local_point`] from the [`AngleKernels`] of `t = q σ`.
 #[inline(always)]
-pub(crate) fn local_point_sc(q: f64, sigma: f64, s: f64, c: f64) -> VecJet {
-    let t = q * sigma;
-    let x = one_minus_cos_over_t_sc(t, s, c);
-    let y = sin_over_t_sc(t, s, c);
+pub(crate) fn local_point_from(k: &AngleKernels, sigma: f64) -> VecJet {
+    let (x, y) = (&k.one_minus_cos_over_t, &k.sin_over_t);
     let s2 = sigma * sigma;
     VecJet {
         v: Vector2::new(sigma * x.value, sigma * y.value),
@@ -90,18 +70,44 @@ pub(crate) fn local_point_sc(q: f64, sigma: f64, s: f64, c: f64) -> VecJet {
 }
 
 /// Centre of mass of a uniform arc of curvature `q` and length `l`, in the segment frame:
-/// `L·[(θ − sin θ)/θ², (1 − cos θ)/θ²]`, `θ = qL` (DESIGN.md §4); `(s, c) = sin_cos(θ)`.
+/// `L·[(θ − sin θ)/θ², (1 − cos θ)/θ²]`, `θ = qL` (DESIGN.md §4), from `θ`'s [`AngleKernels`].
 #[inline(always)]
-pub(crate) fn local_center_of_mass_sc(q: f64, l: f64, s: f64, c: f64) -> VecJet {
-    let t = q * l;
-    let x = t_minus_sin_over_t2_sc(t, s, c);
-    let y = one_minus_cos_over_t2_sc(t, s, c);
+pub(crate) fn local_center_of_mass_from(k: &AngleKernels, l: f64) -> VecJet {
+    let (x, y) = (&k.t_minus_sin_over_t2, &k.one_minus_cos_over_t2);
     let l2 = l * l;
     VecJet {
         v: Vector2::new(l * x.value, l * y.value),
         d1: Vector2::new(l2 * x.d1, l2 * y.d1),
         d2: Vector2::new(l2 * l * x.d2, l2 * l * y.d2),
     }
+}
+
+/// Segment 1's end-point derivatives `∂e1/∂q1` and `∂²e1/∂q1²` in the frame of its own end,
+/// `R(θ1)ᵀ ∂e1/∂q1 = L1² (f, g)` and `R(θ1)ᵀ ∂²e1/∂q1² = L1³ (f' + g, g' − f)` with
+/// `f = (1 − cos θ1)/θ1²` and `g = (θ1 − sin θ1)/θ1²`, from `θ1`'s [`AngleKernels`].
+///
+/// Differentiate `e1 = L1 ((1 − cos θ)/θ, sin θ/θ)` and rotate back for the first; the second
+/// follows from it by the product rule and `R(θ)ᵀ R'(θ) = S` ([`quarter_turn`]). Whatever is
+/// invariant under rotating the whole cilium (the mass matrix, `C q̇`, the drag matrix) is a
+/// function of these and of segment 2's local kinematics alone: no rotation, no `sin θ1`.
+#[inline(always)]
+pub(crate) fn end_derivatives_in_end_frame(
+    k: &AngleKernels,
+    l: f64,
+) -> (Vector2<f64>, Vector2<f64>) {
+    let (f, g) = (&k.one_minus_cos_over_t2, &k.t_minus_sin_over_t2);
+    let l2 = l * l;
+    (
+        Vector2::new(f.value, g.value) * l2,
+        Vector2::new(f.d1 + g.value, g.d1 - f.value) * (l2 * l),
+    )
+}
+
+/// `S v = R(θ)ᵀ R'(θ) v = (v_y, −v_x)`: in segment 2's base frame, what the rotation's
+/// derivative does to a vector of segment 2.
+#[inline(always)]
+pub(crate) fn quarter_turn(v: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(v.y, -v.x)
 }
 
 /// `R(θ) v` with `R` the rotation of segment 2's frame by the tangent angle `θ`
@@ -130,7 +136,7 @@ fn on_segment1(jet: &VecJet, angle: f64) -> PointKinematics {
 }
 
 /// A quantity of segment 2, `p = e1(q1) + R(q1 L1) w(q2)`, with `e1` the end of segment 1 and
-/// `(s1, c1) = sin_cos(q1 L1)`. Always inlined, so that a caller that needs the position or the
+/// `(s1, c1) = (sin q1 L1, cos q1 L1)`. Always inlined, so that a caller that needs the position or the
 /// Jacobian alone (the reference's tip, the condition number) does not pay for the gradient.
 #[inline(always)]
 fn on_segment2(e1: &VecJet, s1: f64, c1: f64, l1: f64, w: &VecJet, angle: f64) -> PointKinematics {
@@ -178,32 +184,22 @@ pub fn point(length: &[f64; 2], q: &Vector2<f64>, s: f64) -> PointKinematics {
     on_segment2(&e1, s1, c1, l1, &w, q[0] * l1 + q[1] * sigma)
 }
 
-/// `(sin θ_i, cos θ_i)` of the segments' tangent angles `θ_i = q_i L_i` as the kinematics of
-/// one configuration read them: the only transcendental work a function of a configuration
-/// needs, computed once so that the tip and the centres of mass at one `q` (the reference and
-/// the pressure law's mass matrix at `q̄`) share it.
-///
-/// `θ1` is a rotation (segment 2's frame) and is always computed. `θ2` enters only through
-/// segment 2's kernels, which do not read it on their Taylor branch (`|θ2| <
-/// SERIES_SWITCH`): there no `sin_cos` is spent and `(0, 1)` stands in, so the entries for
-/// segment 2 are for the crate's kinematics, not `sin θ2` and `cos θ2` to read elsewhere.
+/// The [`AngleKernels`] of the segments' bending angles `θ_i = q_i L_i`: all the
+/// transcendental work a function of one configuration needs (`sin θ1` and `cos θ1` rotate
+/// segment 2's frame), computed once so that the tip and the centres of mass at one `q` (the
+/// reference and the pressure law's mass matrix at `q̄`) share it. Below 2 rad of bend it is
+/// two polynomial sums per segment and no `sin_cos`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentAngles {
-    /// `sin θ_i` (segment 2: where its kernels read it).
-    pub(crate) sin: [f64; 2],
-    /// `cos θ_i` (segment 2: where its kernels read it).
-    pub(crate) cos: [f64; 2],
+    pub(crate) kernels: [AngleKernels; 2],
 }
 
 impl SegmentAngles {
     /// The angles of configuration `q` for segment lengths `length`.
-    #[inline]
+    #[inline(always)]
     pub fn new(length: &[f64; 2], q: &Vector2<f64>) -> Self {
-        let (s1, c1) = sin_cos(q[0] * length[0]);
-        let (s2, c2) = kernel_sin_cos(q[1] * length[1]);
         Self {
-            sin: [s1, s2],
-            cos: [c1, c2],
+            kernels: AngleKernels::pair([q[0] * length[0], q[1] * length[1]]),
         }
     }
 }
@@ -229,13 +225,13 @@ pub fn tip(length: &[f64; 2], q: &Vector2<f64>) -> PointKinematics {
 /// [`tip`] given the configuration's [`SegmentAngles`] (no transcendental function).
 #[inline(always)]
 pub fn tip_from(length: &[f64; 2], q: &Vector2<f64>, angles: &SegmentAngles) -> PointKinematics {
-    let (s, c) = (&angles.sin, &angles.cos);
-    let e1 = local_point_sc(q[0], length[0], s[0], c[0]);
-    let w = local_point_sc(q[1], length[1], s[1], c[1]);
+    let [k1, k2] = &angles.kernels;
+    let e1 = local_point_from(k1, length[0]);
+    let w = local_point_from(k2, length[1]);
     on_segment2(
         &e1,
-        s[0],
-        c[0],
+        k1.sin,
+        k1.cos,
         length[0],
         &w,
         q[0] * length[0] + q[1] * length[1],
@@ -245,15 +241,11 @@ pub fn tip_from(length: &[f64; 2], q: &Vector2<f64>, angles: &SegmentAngles) -> 
 /// The tip position `h(q)` alone (no derivatives), given the configuration's [`SegmentAngles`]:
 /// what a desired or reported tip needs.
 #[inline(always)]
-pub fn tip_position_from(
-    length: &[f64; 2],
-    q: &Vector2<f64>,
-    angles: &SegmentAngles,
-) -> Vector2<f64> {
-    let (s, c) = (&angles.sin, &angles.cos);
-    let e1 = local_point_sc(q[0], length[0], s[0], c[0]).v;
-    let w = local_point_sc(q[1], length[1], s[1], c[1]).v;
-    e1 + rotate(s[0], c[0], &w)
+pub fn tip_position_from(length: &[f64; 2], angles: &SegmentAngles) -> Vector2<f64> {
+    let [k1, k2] = &angles.kernels;
+    let e1 = local_point_from(k1, length[0]).v;
+    let w = local_point_from(k2, length[1]).v;
+    e1 + rotate(k1.sin, k1.cos, &w)
 }
 
 /// Centres of mass of the two arcs (DESIGN.md §4), with their Jacobians. The `angle` of each is
@@ -271,14 +263,13 @@ pub fn centers_of_mass_from(
     angles: &SegmentAngles,
 ) -> [PointKinematics; 2] {
     let (l1, l2) = (length[0], length[1]);
-    let (s1, c1) = (angles.sin[0], angles.cos[0]);
-    let (s2, c2) = (angles.sin[1], angles.cos[1]);
-    let com1 = local_center_of_mass_sc(q[0], l1, s1, c1);
-    let e1 = local_point_sc(q[0], l1, s1, c1);
-    let com2 = local_center_of_mass_sc(q[1], l2, s2, c2);
+    let [k1, k2] = &angles.kernels;
+    let com1 = local_center_of_mass_from(k1, l1);
+    let e1 = local_point_from(k1, l1);
+    let com2 = local_center_of_mass_from(k2, l2);
     [
         on_segment1(&com1, q[0] * l1 / 2.0),
-        on_segment2(&e1, s1, c1, l1, &com2, q[0] * l1 + q[1] * l2 / 2.0),
+        on_segment2(&e1, k1.sin, k1.cos, l1, &com2, q[0] * l1 + q[1] * l2 / 2.0),
     ]
 }
 
@@ -296,50 +287,4 @@ pub fn angular_jacobians(length: &[f64; 2]) -> [Vector2<f64>; 2] {
 #[inline]
 pub fn tip_angle(length: &[f64; 2], q: &Vector2<f64>) -> f64 {
     q[0] * length[0] + q[1] * length[1]
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The `sin_cos` the kernels' Taylor branch does not read changes nothing: the kinematics
-    /// from [`SegmentAngles::new`] and [`local_point_jet`] are bit for bit those from every
-    /// `sin_cos` computed, through the branch switch at 1 rad and at `q = 0`.
-    #[test]
-    fn skipped_sin_cos_gives_the_same_bits() {
-        let l = [3e-3, 5e-3];
-        let full = |q: &Vector2<f64>| {
-            let (s1, c1) = sin_cos(q[0] * l[0]);
-            let (s2, c2) = sin_cos(q[1] * l[1]);
-            SegmentAngles {
-                sin: [s1, s2],
-                cos: [c1, c2],
-            }
-        };
-        let mut n = 0;
-        for i in -60..=60 {
-            for j in -80..=80 {
-                let q = Vector2::new(i as f64 * 10.0, j as f64 * 5.0 + 1e-3);
-                for q in [q, Vector2::new(q[0], 1.0 / l[1]), Vector2::new(q[0], 0.0)] {
-                    let (lazy, all) = (SegmentAngles::new(&l, &q), full(&q));
-                    assert_eq!(tip_from(&l, &q, &lazy), tip_from(&l, &q, &all));
-                    assert_eq!(
-                        centers_of_mass_from(&l, &q, &lazy),
-                        centers_of_mass_from(&l, &q, &all)
-                    );
-                    for sigma in [0.3e-3, 2.0e-3, 4.9e-3] {
-                        let (jet, _, _) = local_point(q[1], sigma);
-                        let lazy = local_point_jet(q[1], sigma);
-                        assert_eq!(
-                            (lazy.v, lazy.d1, lazy.d2),
-                            (jet.v, jet.d1, jet.d2),
-                            "q = {q:?}, σ = {sigma}"
-                        );
-                    }
-                    n += 1;
-                }
-            }
-        }
-        assert!(n > 50_000);
-    }
 }

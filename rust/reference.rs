@@ -106,11 +106,7 @@ impl ReferenceSample {
     /// Tip of the reference, `h(q̄)` (m), with the model's lengths.
     #[inline]
     pub fn tip(&self) -> Vector2<f64> {
-        tip_position_from(
-            &self.length,
-            &self.q,
-            &SegmentAngles::new(&self.length, &self.q),
-        )
+        tip_position_from(&self.length, &SegmentAngles::new(&self.length, &self.q))
     }
 
     /// Condition number `σ_max/σ_min` of `J_tip(q̄)` (∞ at a singular pose).

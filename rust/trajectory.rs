@@ -243,7 +243,7 @@ impl LoopShape {
             Self::Cartesian(c) => c.value_sc(s1, c1),
             Self::Curvature { curve, length } => {
                 let q = curve.value_sc(s1, c1);
-                tip_position_from(length, &q, &SegmentAngles::new(length, &q))
+                tip_position_from(length, &SegmentAngles::new(length, &q))
             }
         }
     }

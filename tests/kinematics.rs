@@ -194,7 +194,7 @@ fn position_only_tip_is_the_tip() {
         (2.9 / L[0], 0.3),
     ] {
         let q = Vector2::new(a, b);
-        let x = tip_position_from(&L, &q, &SegmentAngles::new(&L, &q));
+        let x = tip_position_from(&L, &SegmentAngles::new(&L, &q));
         assert_relative_eq!(x, tip(&L, &q).position, max_relative = 1e-15);
         assert_relative_eq!(
             x,
