@@ -214,21 +214,38 @@ pub fn forward_dynamics_from(
     qd: &Vector2<f64>,
     pressure: &Vector2<f64>,
 ) -> Result<Vector2<f64>, ModelError> {
-    if !(all_finite(q) && all_finite(qd) && all_finite(pressure)) {
-        return Err(ModelError::NonFiniteInput);
-    }
     let force = actuation_force(params, pressure)
         - inertial.coriolis_force
         - elastic_force(params, q)
         - damping * qd
         - inertial.gravity;
-    let m = &inertial.m;
+    match solve_spd(&inertial.m, &force) {
+        // A non-finite input or term cannot give a finite solution (IEEE arithmetic keeps an
+        // infinity or NaN; only dividing by one gives a finite number, and `det` is checked
+        // finite), so the checks below run only on failure, to say which it was.
+        Some(x) => Ok(x),
+        None => Err(diagnose(q, qd, pressure, &inertial.m, &force)),
+    }
+}
+
+/// Why [`forward_dynamics_from`] found no finite solution.
+#[cold]
+fn diagnose(
+    q: &Vector2<f64>,
+    qd: &Vector2<f64>,
+    pressure: &Vector2<f64>,
+    m: &Matrix2<f64>,
+    force: &Vector2<f64>,
+) -> ModelError {
+    if !(all_finite(q) && all_finite(qd) && all_finite(pressure)) {
+        return ModelError::NonFiniteInput;
+    }
     // M is symmetric: three entries to check.
     let mass_finite = m[(0, 0)].is_finite() && m[(0, 1)].is_finite() && m[(1, 1)].is_finite();
-    if !(mass_finite && all_finite(&force)) {
-        return Err(ModelError::Overflow);
+    if !(mass_finite && all_finite(force)) {
+        return ModelError::Overflow;
     }
-    solve_spd(&inertial.m, &force).ok_or(ModelError::SingularMassMatrix)
+    ModelError::SingularMassMatrix
 }
 
 /// Kinetic energy `½ q̇ᵀ M q̇` (J).
