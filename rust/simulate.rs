@@ -648,29 +648,45 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
                 })
                 .map_err(|_| StepError::Model)
         } else {
-            rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
+            // The command at one RK4 stage: the committed pressure (sampled control, and the first
+            // stage of continuous control), or the law on the working copy at the stage's time.
+            let mut stage_command = |ts: f64, x: &State| -> Result<Vector2<f64>, StepError> {
                 // The last stage is at the step's end: use the same time as the commit below, so
                 // that rounding in t_prev + dt can never make time run backwards.
                 let ts = if stage == 3 { t_next } else { ts };
                 let cmd = match working.as_mut() {
                     Some(memory) if stage > 0 => {
                         controller
-                            .update(memory, ts, &e.x.q, &e.x.qd)
+                            .update(memory, ts, &x.q, &x.qd)
                             .map_err(|err| StepError::Control(ts, err))?
                             .pressure
                     }
                     _ => committed,
                 };
                 stage += 1;
-                let applied = if tau > 0.0 { e.valve } else { cmd };
-                let dx = state_derivative(plant, &e.x, &applied).map_err(|_| StepError::Model)?;
-                let dv = if tau > 0.0 {
-                    (cmd - e.valve) / tau
-                } else {
-                    Vector2::zeros()
-                };
-                Ok(Extended { x: dx, valve: dv })
-            })
+                Ok(cmd)
+            };
+            if tau > 0.0 {
+                rk4(&ext, t_prev, cfg.dt, |ts, e: &Extended| {
+                    let cmd = stage_command(ts, &e.x)?;
+                    let dx =
+                        state_derivative(plant, &e.x, &e.valve).map_err(|_| StepError::Model)?;
+                    Ok(Extended {
+                        x: dx,
+                        valve: (cmd - e.valve) / tau,
+                    })
+                })
+            } else {
+                // Ideal valves: the plant state alone, with the command applied as it is.
+                rk4(&ext.x, t_prev, cfg.dt, |ts, x: &State| {
+                    let cmd = stage_command(ts, x)?;
+                    state_derivative(plant, x, &cmd).map_err(|_| StepError::Model)
+                })
+                .map(|x| Extended {
+                    x,
+                    valve: ext.valve,
+                })
+            }
         };
         let next = match stepped {
             Ok(next) if in_range(&next.x, plant, cfg) => next,
