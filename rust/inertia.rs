@@ -13,7 +13,7 @@
 //! end, where every entry is a dot product and so does not change: rotating `e1`'s two
 //! derivatives by `R(θ1)ᵀ` replaces the rotation of every `w` term, and `R(θ1)ᵀ R'(θ1) = S` with
 //! `S v = (v_y, −v_x)`. In that frame `e1`'s derivatives are the centre-of-mass kernels at `θ1`
-//! ([`crate::kinematics::end_derivatives_in_end_frame`]), so no rotation is needed at all
+//! (`kinematics::end_derivatives_in_end_frame`), so no rotation is needed at all
 //! (gravity, which is not rotation invariant, is the exception).
 
 use crate::kinematics::{

@@ -9,7 +9,7 @@
 //! value and its first two derivatives are continuous across it to ~1e-15 (tested). Nothing
 //! anywhere in the crate clamps `q` away from 0.
 //!
-//! On the Taylor branch the series give `sin t` and `cos t` too ([`series_sin_cos`]), so a
+//! On the Taylor branch the series give `sin t` and `cos t` too ([`AngleKernels`]), so a
 //! configuration whose bends are all below 2 rad needs no `sin_cos` at all.
 
 use crate::math::sin_cos;
@@ -28,11 +28,11 @@ pub struct Jet {
 
 /// Below this `|t|` the Taylor branch is used.
 ///
-/// At `|t| = 2` the closed forms have lost about one digit to cancellation (their second
-/// derivatives, ~1e-14 relative, against ~1e-12 at 1 rad and all digits as `t → 0`); the series
-/// are converged there to better than 1e-17 and their downward recurrence does not cancel
-/// ([`Family`]). Below 2 rad the series are the more accurate branch, and they spare the
-/// `sin_cos` of every bend of the shipped cilium's operating range.
+/// Near `|t| = 2` the closed forms have lost about a digit to cancellation (their second
+/// derivatives, up to 1e-14 relative; 1.6e-14 near 1 rad, and all digits as `t → 0`); the
+/// series are converged there to better than 1e-17 and their downward recurrence does not
+/// cancel (see [`AngleKernels`]). Below 2 rad the series are the more accurate branch, and they
+/// spare the `sin_cos` of every bend in the shipped cilium's operating range.
 pub const SERIES_SWITCH: f64 = 2.0;
 
 /// Taylor terms of the two series that are summed ([`family`]).
@@ -311,9 +311,11 @@ impl SeriesKernels<f64x2> {
 /// segment's frame.
 ///
 /// One branch per angle. On the Taylor branch (`|t| < SERIES_SWITCH`) all of it comes from one
-/// [`Family`]: two sums, no `sin_cos`; `sin t = t (1 − t² A_3)` and `cos t = 1 − t² A_2` are
-/// within 3.2e-16 of the exact values there (1.5 ulp; `libm`'s `sincos` is within 0.5). Beyond
-/// it, one `sin_cos` and the closed forms.
+/// family of series `A_m(t) = Σ_n (−1)^n t^(2n) / (2n+m)!`, of which only `A_6` and `A_7`
+/// are summed (the rest follow by a downward recurrence that does not cancel): two sums, no
+/// `sin_cos`; `sin t = t (1 − t² A_3)` and `cos t = 1 − t² A_2` are within 4e-16 of the exact
+/// values there (tested; `libm`'s `sincos` is within 0.5 ulp). Beyond it, one `sin_cos` and the
+/// closed forms.
 ///
 /// # Example
 /// ```
