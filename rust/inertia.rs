@@ -20,6 +20,7 @@ use crate::kinematics::{
     angular_jacobians, end_derivatives_in_end_frame, local_center_of_mass_from, quarter_turn,
     rotate, SegmentAngles,
 };
+use crate::math::sin_cos;
 use crate::params::CiliumParams;
 use nalgebra::{Matrix2, Vector2};
 
@@ -99,7 +100,11 @@ pub fn inertial_terms_from(
     );
     let gravity = if params.has_gravity() {
         let g = Vector2::new(params.gravity[0], params.gravity[1]);
-        let g_end = unrotate(k1.sin, k1.cos, &g);
+        // Gravity is the one term that is not rotation invariant. Its own `sin_cos`, spent only
+        // with gravity on: reading the kernels' `(sin θ1, cos θ1)` here kept the compiler
+        // computing them on every evaluation without gravity too (11% of its instructions).
+        let (s1, c1) = sin_cos(k1.angle);
+        let g_end = unrotate(s1, c1, &g);
         let (b1, b2) = (params.buoyant_mass(0), params.buoyant_mass(1));
         -Vector2::new(
             b1 * com1.d1.dot(&g) + b2 * col1.dot(&g_end),

@@ -197,6 +197,7 @@ struct LaneJet<T> {
 /// [`AngleKernels`]' fields per lane, on the Taylor branch.
 #[derive(Clone, Copy)]
 struct SeriesKernels<T> {
+    angle: T,
     sin: T,
     cos: T,
     sin_over_t: LaneJet<T>,
@@ -242,6 +243,7 @@ fn series_kernels<T: Lane>(t: T) -> SeriesKernels<T> {
     let sin = t * (((k(1.0) - u * k(1.0 / 6.0)) + a.u2 * k(1.0 / 120.0)) - u3 * a.a7);
     let cos = ((k(1.0) - u * k(0.5)) + a.u2 * k(1.0 / 24.0)) - u3 * a.a6;
     SeriesKernels {
+        angle: t,
         sin,
         cos,
         sin_over_t,
@@ -260,6 +262,7 @@ impl SeriesKernels<f64> {
             d2: j.d2,
         };
         AngleKernels {
+            angle: self.angle,
             sin: self.sin,
             cos: self.cos,
             sin_over_t: jet(self.sin_over_t),
@@ -289,12 +292,17 @@ impl SeriesKernels<f64x2> {
                 },
             ]
         };
-        let (sin, cos) = (self.sin.to_array(), self.cos.to_array());
+        let (angle, sin, cos) = (
+            self.angle.to_array(),
+            self.sin.to_array(),
+            self.cos.to_array(),
+        );
         let sin_over_t = jets(self.sin_over_t);
         let one_minus_cos_over_t = jets(self.one_minus_cos_over_t);
         let one_minus_cos_over_t2 = jets(self.one_minus_cos_over_t2);
         let t_minus_sin_over_t2 = jets(self.t_minus_sin_over_t2);
         let lane = |i: usize| AngleKernels {
+            angle: angle[i],
             sin: sin[i],
             cos: cos[i],
             sin_over_t: sin_over_t[i],
@@ -329,6 +337,8 @@ impl SeriesKernels<f64x2> {
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AngleKernels {
+    /// The angle `t` (rad).
+    pub angle: f64,
     /// `sin t`.
     pub sin: f64,
     /// `cos t`.
@@ -398,6 +408,7 @@ impl AngleKernels {
             d2: (sin_t - 2.0 * value - 4.0 * t * d1) * inv2,
         };
         Self {
+            angle: t,
             sin: sin_t,
             cos: cos_t,
             sin_over_t,
