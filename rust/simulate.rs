@@ -676,6 +676,16 @@ pub fn simulate_into<C: Controller, R: Recorder + ?Sized>(
                         valve: (cmd - e.valve) / tau,
                     })
                 })
+            } else if !continuous {
+                // Sampled control, ideal valves: the plant state alone, the committed pressure
+                // held over the step (no per-stage command to choose).
+                rk4(&ext.x, t_prev, cfg.dt, |_, x: &State| {
+                    state_derivative(plant, x, &committed).map_err(|_| StepError::Model)
+                })
+                .map(|x| Extended {
+                    x,
+                    valve: ext.valve,
+                })
             } else {
                 // Ideal valves: the plant state alone, with the command applied as it is.
                 rk4(&ext.x, t_prev, cfg.dt, |ts, x: &State| {
