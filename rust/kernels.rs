@@ -74,20 +74,16 @@ const A67: [[f64; 2]; TERMS] = {
     c
 };
 
-/// `[Σ_n a6_n u^n, Σ_n a7_n u^n]` in the two lanes of one SIMD register, by Estrin's scheme:
-/// pairs, then pairs of pairs, with `u²` and `u⁴`. It has a third of Horner's dependency chain
-/// (five multiply-adds deep instead of ten), and the kernels' series are on every dynamics
-/// evaluation's critical path. The groups do not cancel: the coefficients fall by at least
-/// `1/56` per term and `u < 4`. Lane arithmetic is elementwise IEEE, so each lane has the bits
-/// of the same sum in `f64`.
+/// `Σ_n c(n) u^n` (`n < TERMS`) by Estrin's scheme: pairs, then pairs of pairs, with `u²` and
+/// `u⁴`. It has a third of Horner's dependency chain (five multiply-adds deep instead of ten),
+/// and the kernels' series are on every dynamics evaluation's critical path. The groups do not
+/// cancel: the coefficients fall by at least `1/56` per term and `u < 4`.
 #[inline(always)]
-fn estrin_a67(u: f64, u2: f64, u4: f64) -> [f64; 2] {
-    let (u, u2, u4) = (f64x2::splat(u), f64x2::splat(u2), f64x2::splat(u4));
-    let c = |k: usize| f64x2::from(A67[k]);
+fn estrin<T: Lane>(u: T, u2: T, u4: T, c: impl Fn(usize) -> T) -> T {
     let pair = |k: usize| c(k) + c(k + 1) * u;
     let low = pair(0) + pair(2) * u2;
     let high = pair(4) + pair(6) * u2;
-    (low + (high + pair(8) * u4) * u4).to_array()
+    low + (high + pair(8) * u4) * u4
 }
 
 /// `A_m(t) = Σ_n (−1)^n t^(2n) / (2n+m)!` for `m = 2..7` at one `t` (`|t| < SERIES_SWITCH`),
@@ -127,7 +123,7 @@ trait Lane:
     + core::ops::Neg<Output = Self>
 {
     fn splat(x: f64) -> Self;
-    /// `(A_6, A_7)` by [`estrin_a67`]'s sums.
+    /// `(A_6, A_7)`, each by [`estrin`]'s sum.
     fn a67(u: Self, u2: Self, u4: Self) -> (Self, Self);
 }
 
@@ -138,7 +134,10 @@ impl Lane for f64 {
     }
     #[inline(always)]
     fn a67(u: f64, u2: f64, u4: f64) -> (f64, f64) {
-        let [a6, a7] = estrin_a67(u, u2, u4);
+        // A_6 and A_7 in the two lanes of one SIMD register: one sum for both. Lane arithmetic
+        // is elementwise IEEE, so each lane has the bits of the same sum in `f64`.
+        let splat = f64x2::splat;
+        let [a6, a7] = estrin(splat(u), splat(u2), splat(u4), |k| f64x2::from(A67[k])).to_array();
         (a6, a7)
     }
 }
@@ -150,14 +149,8 @@ impl Lane for f64x2 {
     }
     #[inline(always)]
     fn a67(u: f64x2, u2: f64x2, u4: f64x2) -> (f64x2, f64x2) {
-        // The same Estrin sums as `estrin_a67`, one polynomial at a time for both angles.
-        let sum = |lane: usize| {
-            let c = |k: usize| f64x2::splat(A67[k][lane]);
-            let pair = |k: usize| c(k) + c(k + 1) * u;
-            let low = pair(0) + pair(2) * u2;
-            let high = pair(4) + pair(6) * u2;
-            low + (high + pair(8) * u4) * u4
-        };
+        // One polynomial at a time, for both angles.
+        let sum = |p: usize| estrin(u, u2, u4, |k| f64x2::splat(A67[k][p]));
         (sum(0), sum(1))
     }
 }

@@ -136,8 +136,9 @@ fn on_segment1(jet: &VecJet, angle: f64) -> PointKinematics {
 }
 
 /// A quantity of segment 2, `p = e1(q1) + R(q1 L1) w(q2)`, with `e1` the end of segment 1 and
-/// `(s1, c1) = (sin q1 L1, cos q1 L1)`. Always inlined, so that a caller that needs the position or the
-/// Jacobian alone (the reference's tip, the condition number) does not pay for the gradient.
+/// `(s1, c1) = (sin q1 L1, cos q1 L1)`. Always inlined, so that a caller that needs the
+/// position or the Jacobian alone (the reference's tip, the condition number) does not pay for
+/// the gradient.
 #[inline(always)]
 fn on_segment2(e1: &VecJet, s1: f64, c1: f64, l1: f64, w: &VecJet, angle: f64) -> PointKinematics {
     let rw = rotate(s1, c1, &w.v);
