@@ -102,7 +102,7 @@ pub fn inertial_terms_from(
         let g = Vector2::new(params.gravity[0], params.gravity[1]);
         // Gravity is the one term that is not rotation invariant. Its own `sin_cos`, spent only
         // with gravity on: reading the kernels' `(sin θ1, cos θ1)` here kept the compiler
-        // computing them on every evaluation without gravity too (11% of its instructions).
+        // computing them on every evaluation without gravity too (21 of its ~450 instructions).
         let (s1, c1) = sin_cos(k1.angle);
         let g_end = unrotate(s1, c1, &g);
         let (b1, b2) = (params.buoyant_mass(0), params.buoyant_mass(1));

@@ -75,8 +75,8 @@ const A67: [[f64; 2]; TERMS] = {
 };
 
 /// `Σ_n c(n) u^n` (`n < TERMS`) by Estrin's scheme: pairs, then pairs of pairs, with `u²` and
-/// `u⁴`. It has a third of Horner's dependency chain (five multiply-adds deep instead of ten),
-/// and the kernels' series are on every dynamics evaluation's critical path. The groups do not
+/// `u⁴`. It has about a third of Horner's dependency chain (four multiply-adds deep after `u⁴`
+/// instead of ten), and the kernels' series are on every dynamics evaluation's critical path. The groups do not
 /// cancel: the coefficients fall by at least `1/56` per term and `u < 4`.
 #[inline(always)]
 fn estrin<T: Lane>(u: T, u2: T, u4: T, c: impl Fn(usize) -> T) -> T {
@@ -97,8 +97,8 @@ fn estrin<T: Lane>(u: T, u2: T, u4: T, c: impl Fn(usize) -> T) -> T {
 /// `m + 1`). Against 40-digit references on `|t| < 2` (`tests/data/kernels_reference.csv`) the
 /// kernels' values and first derivatives are within 8.3e-16 relative, and their second
 /// derivatives within 2.0e-15 of `max(|f''|, 0.05)` (the worst next to the zero of
-/// `(sin t / t)''` near 2.08 rad). The closed forms were within 1.1e-14 on 1–2 rad, where they
-/// were used until the switch moved from 1 to 2 rad.
+/// `(sin t / t)''` near 2.08 rad). The closed forms, used on 1–2 rad until the switch moved from
+/// 1 to 2 rad, were within 1.6e-14 there (the worst near 1 rad).
 #[derive(Clone, Copy)]
 struct Family<T> {
     u2: T,
@@ -187,9 +187,9 @@ struct LaneJet<T> {
     d2: T,
 }
 
-/// [`AngleKernels`]' fields per lane, on the Taylor branch.
+/// [`AngleKernels`]' fields per lane.
 #[derive(Clone, Copy)]
-struct SeriesKernels<T> {
+struct LaneKernels<T> {
     angle: T,
     sin: T,
     cos: T,
@@ -201,7 +201,7 @@ struct SeriesKernels<T> {
 
 /// The Taylor branch of [`AngleKernels`], from [`Family`].
 #[inline(always)]
-fn series_kernels<T: Lane>(t: T) -> SeriesKernels<T> {
+fn series_kernels<T: Lane>(t: T) -> LaneKernels<T> {
     let k = T::splat;
     let u = t * t;
     let a = family(u);
@@ -224,29 +224,34 @@ fn series_kernels<T: Lane>(t: T) -> SeriesKernels<T> {
         d1: -(g.value + t * g.d1),
         d2: -(k(2.0) * g.d1 + t * g.d2),
     };
-    // (1 − cos t)/t = t·f (product rule, so it inherits f's smoothness).
-    let one_minus_cos_over_t = LaneJet {
-        value: t * f.value,
-        d1: f.value + t * f.d1,
-        d2: k(2.0) * f.d1 + t * f.d2,
-    };
     // sin t and cos t as 1 − u A_3 and 1 − u A_2 with A_3, A_2 expanded once more: the same
     // sums, one multiply-add less deep (the rotation they give is on the critical path).
     let u3 = u * a.u2;
     let sin = t * (((k(1.0) - u * k(1.0 / 6.0)) + a.u2 * k(1.0 / 120.0)) - u3 * a.a7);
     let cos = ((k(1.0) - u * k(0.5)) + a.u2 * k(1.0 / 24.0)) - u3 * a.a6;
-    SeriesKernels {
+    LaneKernels {
         angle: t,
         sin,
         cos,
         sin_over_t,
-        one_minus_cos_over_t,
+        one_minus_cos_over_t: times_t(t, &f),
         one_minus_cos_over_t2: f,
         t_minus_sin_over_t2: g,
     }
 }
 
-impl SeriesKernels<f64> {
+/// `t · f` with derivatives (product rule, so `(1 − cos t)/t` inherits the smoothness of
+/// `(1 − cos t)/t²`).
+#[inline(always)]
+fn times_t<T: Lane>(t: T, f: &LaneJet<T>) -> LaneJet<T> {
+    LaneJet {
+        value: t * f.value,
+        d1: f.value + t * f.d1,
+        d2: T::splat(2.0) * f.d1 + t * f.d2,
+    }
+}
+
+impl LaneKernels<f64> {
     #[inline(always)]
     fn into_kernels(self) -> AngleKernels {
         let jet = |j: LaneJet<f64>| Jet {
@@ -266,7 +271,7 @@ impl SeriesKernels<f64> {
     }
 }
 
-impl SeriesKernels<f64x2> {
+impl LaneKernels<f64x2> {
     /// The two lanes' [`AngleKernels`].
     #[inline(always)]
     fn split(self) -> [AngleKernels; 2] {
@@ -378,7 +383,7 @@ impl AngleKernels {
         let inv = 1.0 / t;
         let value = sin_t * inv;
         let d1 = (cos_t - value) * inv;
-        let sin_over_t = Jet {
+        let sin_over_t = LaneJet {
             value,
             d1,
             d2: (-sin_t - 2.0 * d1) * inv,
@@ -387,7 +392,7 @@ impl AngleKernels {
         // t² f = 1 − cos t  ⇒  2t f + t² f' = sin t  ⇒  2f + 4t f' + t² f'' = cos t.
         let value = (1.0 - cos_t) * inv2;
         let d1 = (sin_t - 2.0 * t * value) * inv2;
-        let f = Jet {
+        let f = LaneJet {
             value,
             d1,
             d2: (cos_t - 2.0 * value - 4.0 * t * d1) * inv2,
@@ -395,12 +400,12 @@ impl AngleKernels {
         // t² g = t − sin t  ⇒  2t g + t² g' = 1 − cos t  ⇒  2g + 4t g' + t² g'' = sin t.
         let value = (t - sin_t) * inv2;
         let d1 = (1.0 - cos_t - 2.0 * t * value) * inv2;
-        let g = Jet {
+        let g = LaneJet {
             value,
             d1,
             d2: (sin_t - 2.0 * value - 4.0 * t * d1) * inv2,
         };
-        Self {
+        LaneKernels {
             angle: t,
             sin: sin_t,
             cos: cos_t,
@@ -409,17 +414,7 @@ impl AngleKernels {
             one_minus_cos_over_t2: f,
             t_minus_sin_over_t2: g,
         }
-    }
-}
-
-/// `t · f` with derivatives (product rule, so `(1 − cos t)/t` inherits the smoothness of
-/// `(1 − cos t)/t²`).
-#[inline(always)]
-fn times_t(t: f64, f: &Jet) -> Jet {
-    Jet {
-        value: t * f.value,
-        d1: f.value + t * f.d1,
-        d2: 2.0 * f.d1 + t * f.d2,
+        .into_kernels()
     }
 }
 
