@@ -279,3 +279,53 @@ fn rk4_step_returns_typed_errors_instead_of_garbage() {
         Err(StepError::Model(cilia::dynamics::ModelError::Overflow))
     );
 }
+
+/// `integrate::rk4` (its four stages in a loop, one call site for `f`) against the textbook
+/// formula written out with four calls: the same bits over a 2000-step closed-form-forced run,
+/// and `f` called at `t, t + h/2, t + h/2, t + h` in that order.
+#[test]
+fn rk4_is_the_textbook_formula_bit_for_bit() {
+    use cilia::integrate::{rk4, state_derivative, Axpy};
+    let p = CiliumParams::nominal();
+    let pressure = |t: f64| Vector2::new(50e3 + 20e3 * (40.0 * t).sin(), 60e3 * (25.0 * t).cos());
+    let f = |t: f64, x: &State| state_derivative(&p, x, &pressure(t));
+    let dt = 5e-5;
+    let mut x = State {
+        q: Vector2::new(300.0, -160.0),
+        qd: Vector2::new(-120.0, 45.0),
+    };
+    let mut textbook = x;
+    for k in 0..2000 {
+        let t = k as f64 * dt;
+        let mut times = Vec::new();
+        x = rk4(&x, t, dt, |ts, s: &State| {
+            times.push(ts);
+            f(ts, s)
+        })
+        .unwrap();
+        assert_eq!(times, [t, t + 0.5 * dt, t + 0.5 * dt, t + dt]);
+        let y = textbook;
+        let k1 = f(t, &y).unwrap();
+        let k2 = f(t + 0.5 * dt, &y.axpy(&k1, 0.5 * dt)).unwrap();
+        let k3 = f(t + 0.5 * dt, &y.axpy(&k2, 0.5 * dt)).unwrap();
+        let k4 = f(t + dt, &y.axpy(&k3, dt)).unwrap();
+        let w = dt / 6.0;
+        textbook = y
+            .axpy(&k1, w)
+            .axpy(&k2, 2.0 * w)
+            .axpy(&k3, 2.0 * w)
+            .axpy(&k4, w);
+        assert_eq!(x, textbook, "step {k}");
+    }
+    // An error at any stage is returned as it is.
+    let mut calls = 0;
+    let failed: Result<State, u32> = rk4(&x, 0.0, dt, |_, s: &State| {
+        calls += 1;
+        if calls == 3 {
+            Err(7)
+        } else {
+            Ok(*s)
+        }
+    });
+    assert_eq!((failed, calls), (Err(7), 3));
+}
