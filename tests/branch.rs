@@ -139,6 +139,45 @@ fn curvature_reference_decays_exactly_and_costs_the_same_for_any_interval() {
 }
 
 #[test]
+fn the_decaying_offset_is_flushed_to_zero_never_subnormal() {
+    let l = CiliumParams::nominal().length;
+    let path = nominal_design(0.5);
+    let cfg = ClikConfig {
+        mode: ReferenceMode::Curvature,
+        ..ClikConfig::default()
+    };
+    let q0 = Vector2::new(-450.0, -160.0);
+    let (mut state, _) = reference_start(&l, &cfg, &path, 0.0, &q0);
+    let e0 = state.offset;
+    let mut flushed_at = None;
+    // 80 s at 1 kHz: e0 e^{−κt} passes 1e-250 near 57 s and would be subnormal from ~70 s.
+    for k in 1..=80_000 {
+        let t = k as f64 * 1e-3;
+        let r = reference_advance(&l, &cfg, &path, &mut state, t).unwrap();
+        let e = state.offset;
+        for v in [e[0], e[1]] {
+            assert!(v == 0.0 || v.is_normal(), "t = {t}: offset {v:e}");
+        }
+        if e == Vector2::zeros() {
+            flushed_at.get_or_insert(t);
+            // On the branch exactly from then on.
+            assert_eq!(r.q, path.curvature(t).unwrap().q);
+        } else {
+            assert!(flushed_at.is_none(), "t = {t}: an offset came back");
+            // Until then the exact decay, to rounding (one exp per update, compounded).
+            let want = e0 * (-cfg.kappa * t).exp();
+            assert!((e - want).norm() <= 1e-10 * want.norm(), "t = {t}");
+        }
+    }
+    let t = flushed_at.expect("the offset must be flushed within 80 s");
+    let expected = (e0.amax() / cilia::reference::NEGLIGIBLE_OFFSET).ln() / cfg.kappa;
+    assert!(
+        (t - expected).abs() < 0.01,
+        "flushed at {t} s, not {expected} s"
+    );
+}
+
+#[test]
 fn the_designed_loop_fits_the_reach_with_its_margin_and_fills_it() {
     let p = CiliumParams::nominal();
     for f in [0.1, 0.5, 1.0] {
