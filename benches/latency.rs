@@ -89,6 +89,13 @@ fn main() {
         &default,
         branch.curvature(0.0).unwrap().q,
     );
+    // Started off its branch, the reference's offset decays as e^{−κt} and costs an `exp` per
+    // update until it is negligible (about a minute; each run here restarts after 10 s).
+    run(
+        "the default, started off its branch (the offset decaying)",
+        &default,
+        branch.curvature(0.0).unwrap().q * 1.1,
+    );
     let tip_loop = TipLoop::design(p.length, 0.5).unwrap();
     let q0 = nalgebra::Vector2::new(450.0, 160.0);
     let robust = TrackingController {
