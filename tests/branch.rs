@@ -6,7 +6,7 @@ use cilia::branch::BranchError;
 use cilia::integrate::{rk4_step, State};
 use cilia::kinematics::tip;
 use cilia::reach::{design_loop, largest_area_ratio, loop_pressure};
-use cilia::reference::{reference_advance, reference_start, ClikConfig, ReferenceMode};
+use cilia::reference::{reference_advance, reference_start, ClikConfig, ClikState, ReferenceMode};
 use cilia::trajectory::{FourierCurve, LoopShape, TipLoop, TipPath, MAX_HARMONICS};
 use cilia::{CiliumParams, Controller, PressureLaw, TrackingController};
 use nalgebra::Vector2;
@@ -110,8 +110,9 @@ fn a_loop_leaving_the_workspace_has_no_branch() {
     ));
 }
 
-#[test]
-fn curvature_reference_decays_exactly_and_costs_the_same_for_any_interval() {
+/// A curvature-mode reference on the 0.5-Hz design started at rest far off its branch (on the
+/// other side of the straight pose): segment lengths, path, settings, start and memory.
+fn curvature_reference_off_branch() -> ([f64; 2], TipLoop, ClikConfig, Vector2<f64>, ClikState) {
     let l = CiliumParams::nominal().length;
     let path = nominal_design(0.5);
     let cfg = ClikConfig {
@@ -119,8 +120,14 @@ fn curvature_reference_decays_exactly_and_costs_the_same_for_any_interval() {
         ..ClikConfig::default()
     };
     let q0 = Vector2::new(-450.0, -160.0);
-    let (mut fine, _) = reference_start(&l, &cfg, &path, 0.0, &q0);
-    let (mut coarse, _) = reference_start(&l, &cfg, &path, 0.0, &q0);
+    let (state, _) = reference_start(&l, &cfg, &path, 0.0, &q0);
+    (l, path, cfg, q0, state)
+}
+
+#[test]
+fn curvature_reference_decays_exactly_and_costs_the_same_for_any_interval() {
+    let (l, path, cfg, q0, mut fine) = curvature_reference_off_branch();
+    let mut coarse = fine;
     let e0 = path.curvature(0.0).unwrap().q - q0;
     let mut last = None;
     for k in 1..=3000 {
@@ -140,14 +147,7 @@ fn curvature_reference_decays_exactly_and_costs_the_same_for_any_interval() {
 
 #[test]
 fn the_decaying_offset_is_flushed_to_zero_never_subnormal() {
-    let l = CiliumParams::nominal().length;
-    let path = nominal_design(0.5);
-    let cfg = ClikConfig {
-        mode: ReferenceMode::Curvature,
-        ..ClikConfig::default()
-    };
-    let q0 = Vector2::new(-450.0, -160.0);
-    let (mut state, _) = reference_start(&l, &cfg, &path, 0.0, &q0);
+    let (l, path, cfg, _, mut state) = curvature_reference_off_branch();
     let e0 = state.offset;
     let mut flushed_at = None;
     // 80 s at 1 kHz: e0 e^{−κt} passes 1e-250 near 57 s and would be subnormal from ~70 s.
