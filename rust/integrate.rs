@@ -76,7 +76,7 @@ pub fn rk4<S: Axpy, E>(
     let half = 0.5 * dt;
     // The four stages in a loop, so that `f` has one call site: inlined there once (not four
     // times), what it computes from its captured parameters alone is hoisted out of the stages.
-    // Measured on the 10-s RK4 loop: 10% fewer instructions, 5% less time than four calls.
+    // Measured on the 10-s RK4 loop: 10% fewer instructions, ~2% less time than four calls.
     let mut k = [*x; 4];
     for s in 0..4 {
         let (ts, stage) = match s {
